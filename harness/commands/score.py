@@ -138,7 +138,7 @@ def _options(args, profile_score: dict, fmts, paths, n_gt: int, n_est: int) -> S
         if "assoc" not in data:
             data["assoc"] = "index"  # KITTI files carry no stamps
         if data["assoc"] == "index" and n_gt != n_est:
-            raise HarnessError(f"KITTI length mismatch: {paths[0]} has {n_gt} poses, {paths[1]} has {n_est} "
+            raise HarnessError(f"KITTI length mismatch: {paths[0]} has {n_gt} poses, {paths[1]} has {n_est} poses "
                                "(KITTI poses are matched by index)")
     try:
         return ScoreOptions.from_dict(data)
