@@ -95,6 +95,8 @@ class _Keyframe:
 class ReferenceVO:
     """Monocular VO with barometric scale. Implements nav_under_test.interface.Navigator."""
 
+    Params = ReferenceVoParams
+
     def __init__(self, params: ReferenceVoParams | dict | None = None):
         self.params = params if isinstance(params, ReferenceVoParams) else ReferenceVoParams(**(params or {}))
         p = self.params

@@ -1,0 +1,230 @@
+"""`harness run`: one scenario from frames to a scored, gated report and a rerun recording.
+
+Lockstep (the default): each frame is rendered, handed to the navigator, its estimate sent over
+MAVLink through a real UDP socket on 127.0.0.1 to the sink, and the next frame waits until the sink
+has seen it. Mission time stands still while the navigator works (the sink's LockstepClock adds the
+wall time the navigator took), so latency is the real compute + transport latency.
+
+The score is computed from what the sink received, never from the navigator's return values.
+Whatever happens (a navigator crash, a failed gate, an interrupt), the outputs already written stay
+and the report is written: report.json, report.md, junit.xml, gt.tum, est.tum, mavlink.tlog,
+sink_report.json/.md, plots/, recording.rrd.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import uuid
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from harness import report as report_mod
+from harness.errors import HarnessError
+from harness.frame_source import FrameSource
+from harness.gate import evaluate_gate, flatten_metrics, load_gate_file, write_junit, append_github_summary
+from harness.mavlink_sink import MavlinkSink
+from harness.mission_clock import LockstepClock
+from harness.navigator_host import InProcessHost, NavigatorFailure
+from harness.poses import StampedPoses
+from harness.recording import Recording
+from harness.scenario import Scenario
+from harness.trajectory_files import write_tum
+from harness.versions import software_versions
+
+#: how long the runner waits for the sink to see one frame's messages before it moves on
+SINK_WAIT_S = 2.0
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """exit_code: 0 gate passed, 1 gate failed (or the navigator failed); report: the report dict."""
+
+    exit_code: int
+    out_dir: Path
+    report: dict
+
+
+def _stats_ms(values) -> dict:
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if not len(v):
+        return {"mean": None, "p95": None, "max": None, "n": 0}
+    return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95)), "max": float(v.max()), "n": int(len(v))}
+
+
+def _resolve_gate_file(profile: str, scenario_path: Path | None) -> Path:
+    candidates = [Path(profile)]
+    if scenario_path is not None:
+        candidates.insert(0, scenario_path.parent / profile)
+    candidates.append(Path(__file__).resolve().parent.parent / profile)
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise HarnessError(f"gate profile {profile!r}: no such file (looked beside the scenario and in the project)")
+
+
+def gate_criteria(scenario: Scenario, scenario_path: Path | None, gate_file: Path | None):
+    """The scenario's gate: its profile file's criteria, its inline criteria, and --gate FILE's."""
+    criteria, names = [], []
+    for path in ([_resolve_gate_file(scenario.gate.profile, scenario_path)] if scenario.gate.profile else []) + \
+            ([Path(gate_file)] if gate_file else []):
+        profile = load_gate_file(path)
+        criteria += list(profile.criteria)
+        names.append(profile.name)
+    criteria += list(scenario.gate.criteria)
+    return criteria, "+".join(names) or None
+
+
+def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path | None = None,
+                 gate_file: Path | None = None, max_frames: int | None = None, progress: bool = True) -> RunResult:
+    """Fly ``scenario`` and write every output into ``out_dir``. Raises HarnessError on bad input
+    (before anything runs); a navigator failure or a failed gate is a result, not an exception."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    criteria, gate_name = gate_criteria(scenario, scenario_path, gate_file)
+    wall0 = time.perf_counter()
+    source = FrameSource(scenario)
+    n_frames = len(source) if max_frames is None else min(len(source), int(max_frames))
+    calibration = source.calibration
+    versions = software_versions(source.gl_renderer, source.gl_version)
+    run_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
+    clock = LockstepClock(0.0)
+    sink = MavlinkSink(scenario.mavlink.sink, tlog_path=out / "mavlink.tlog", clock=clock).start()
+    host = InProcessHost(scenario.navigator, scenario.mavlink.bridge, f"udpout:127.0.0.1:{sink.port}",
+                         out / "navigator.log")
+    recording = None
+    if scenario.recording.enabled:
+        recording = Recording(out / "recording.rrd", calibration, recording_id=run_id,
+                              image_scale=scenario.recording.image_scale, jpeg_quality=scenario.recording.jpeg_quality)
+        recording.log_gt_path(source.camera_path_m())
+    states: Counter = Counter()
+    per_frame: list[dict] = []
+    failure: NavigatorFailure | None = None
+    interrupted = False
+    frames_done = 0
+    bar = None
+    try:
+        host.start(calibration)
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n_frames, unit="frame", desc=scenario.name, dynamic_ncols=True, leave=True)
+        last_reset = 0
+        for sim in source.frames(0, n_frames):
+            clock.set(sim.frame.t_s)
+            step = host.step(sim.frame, sim.sensors)
+            if step.sent:
+                sink.wait_for(step.messages_sent, SINK_WAIT_S)
+            est = step.estimate
+            state = est.state.value if est is not None else "NO_OUTPUT"
+            states[state] += 1
+            frames_done += 1
+            per_frame.append({"index": sim.frame.index, "t_s": sim.t_exposure_s, "state": state,
+                              "tracked": est.num_tracked if est is not None else 0,
+                              "render_ms": sim.render_ms, "navigator_ms": step.navigator_ms})
+            if recording is not None:
+                recording.log_frame(sim.frame.index, sim.t_exposure_s, sim.world_from_cam, sim.frame.image,
+                                    est.keypoints_px if est is not None else None, state,
+                                    {"tracked_features": est.num_tracked if est is not None else 0,
+                                     "render_ms": sim.render_ms, "navigator_ms": step.navigator_ms})
+                if est is not None and est.reset_counter != last_reset:
+                    recording.log_event(sim.frame.index, sim.t_exposure_s,
+                                        f"navigator reset (reset_counter {est.reset_counter})", "WARN")
+                    last_reset = est.reset_counter
+            if bar is not None:
+                bar.set_postfix_str(state, refresh=False)
+                bar.update(1)
+    except NavigatorFailure as exc:
+        failure = exc
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+        host.close()
+        sink.wait_for(host.messages_sent, SINK_WAIT_S)
+        sink.stop()
+        source.close()
+    gt_all = source.ground_truth()
+    gt = gt_all.subset(np.arange(frames_done)) if frames_done < len(gt_all) else gt_all
+    est_poses = sink.received_poses()
+    write_tum(out / "gt.tum", gt)
+    write_tum(out / "est.tum", est_poses)
+    sink_report = sink.write_reports(out, gt=gt, body_from_cam=calibration.body_from_cam)
+    score, score_sim3, score_error = _score(gt, est_poses, scenario)
+    wall_s = time.perf_counter() - wall0
+    run_info = {
+        "frames_scheduled": len(source), "frames_run": frames_done, "frames_dropped_by_camera":
+            int(getattr(source.schedule, "n_dropped", 0)), "wall_s": wall_s,
+        "fps_wall": frames_done / wall_s if wall_s > 0 else None,
+        "states": dict(states), "render_ms": _stats_ms(r["render_ms"] for r in per_frame),
+        "navigator_ms": _stats_ms(r["navigator_ms"] for r in per_frame),
+        "messages_sent": host.messages_sent, "distance_m": gt.path_length_m(),
+        "duration_s": float(gt.t_s[-1] - gt.t_s[0]) if len(gt) > 1 else 0.0,
+        "min_agl_m": source.min_agl_m, "texel_m": source.texel_m,
+        "navigator_failure": failure.to_dict() if failure else None, "interrupted": interrupted,
+        "renderer": source.renderer.stats(),
+    }
+    extra = _extra_metrics(run_info, sink_report, score)
+    metrics = flatten_metrics(score or {}, extra)
+    gate = evaluate_gate(criteria, metrics, profile=gate_name)
+    passed = gate.passed and failure is None and not interrupted
+    if recording is not None:
+        _log_alignment(recording, gt, est_poses, scenario)
+        recording.close()
+    plots = []
+    if score is not None:
+        from harness.plots import write_plots
+
+        plots = write_plots(out / "plots", gt, est_poses, score)
+    write_junit(out / "junit.xml", gate, suite_name=f"vo-harness {scenario.name}")
+    report = report_mod.build_report(
+        scenario=scenario, scenario_path=scenario_path, versions=versions, run=run_info, score=score,
+        score_sim3=score_sim3, score_error=score_error, sink=sink_report, gate=gate, metrics=metrics,
+        passed=passed, out_dir=out, plots=plots, calibration=calibration)
+    report_mod.write_report(out, report)
+    append_github_summary(gate, title=f"vo-harness: {scenario.name}")
+    return RunResult(0 if passed else 1, out, report)
+
+
+def _score(gt: StampedPoses, est: StampedPoses, scenario: Scenario):
+    """(SE(3)-or-scenario score, Sim(3) score, error text) from the received poses."""
+    from harness.scoring import evaluate
+
+    options = scenario.score_options()
+    try:
+        primary = evaluate(gt, est, options)
+        sim3 = evaluate(gt, est, options.replace(align="sim3")) if options.align != "sim3" else primary
+        return primary, sim3, None
+    except (ValueError, ArithmeticError) as exc:  # too few poses, coverage below the minimum, degenerate
+        return None, None, f"{type(exc).__name__}: {exc}"
+
+
+def _extra_metrics(run: dict, sink: dict, score: dict | None) -> dict:
+    """Metrics the gate may name besides the score's: distance, ATE in % of it, fps, latency, link."""
+    extra = {"distance_m": run["distance_m"], "fps_wall": run["fps_wall"],
+             "navigator_ms_p95": run["navigator_ms"]["p95"], "navigator_failed": float(run["navigator_failure"] is not None)}
+    ate = ((score or {}).get("ape_trans") or {}).get("rmse")
+    if ate is not None and run["distance_m"] > 0:
+        extra["ate_rmse_pct_distance"] = 100.0 * ate / run["distance_m"]
+    latency = (sink or {}).get("latency") or {}
+    for key in ("mean_ms", "p95_ms", "max_ms"):
+        if latency.get(key) is not None:
+            extra[f"latency_{key}"] = latency[key]
+    return {k: v for k, v in extra.items() if v is not None}
+
+
+def _log_alignment(recording: Recording, gt: StampedPoses, est: StampedPoses, scenario: Scenario) -> None:
+    """The aligned estimate and its error per frame into the recording (nothing if it cannot be aligned)."""
+    from harness.scoring import aligned_pairs
+
+    try:
+        pairs = aligned_pairs(gt, est, scenario.score_options().replace(force=True))
+    except (ValueError, ArithmeticError):
+        return
+    gi = pairs.association.gt_index
+    error_m = np.linalg.norm(pairs.est_xyz - pairs.gt_xyz, axis=1)
+    recording.log_aligned(gi, pairs.gt_t, pairs.est_xyz, error_m)

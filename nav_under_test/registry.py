@@ -1,0 +1,69 @@
+"""Navigators by name, and the scenario's ``navigator:`` section.
+
+A navigator is a class implementing nav_under_test.interface.Navigator whose constructor takes one
+``params`` argument, validated by its ``Params`` pydantic model. Register built-ins in NAVIGATORS as
+"module:Class" entry points (nothing is imported until used, so an optional dependency such as
+pyorbslam3 never breaks the harness); a scenario may also name any "package.module:Class" directly,
+so a user's navigator plugs in without editing this file.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+#: name -> "module:Class"
+NAVIGATORS: dict[str, str] = {
+    "reference_vo": "nav_under_test.reference_vo:ReferenceVO",
+}
+
+
+def navigator_class(kind: str):
+    """Resolve a registered name or a "module:Class" entry point to the class. ValueError if unknown."""
+    target = NAVIGATORS.get(kind, kind)
+    if ":" not in target:
+        raise ValueError(f"unknown navigator {kind!r}; expected one of {', '.join(sorted(NAVIGATORS))} "
+                         f"or a 'package.module:Class' entry point")
+    module_name, _, class_name = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"navigator {kind!r}: cannot import {module_name}: {exc}") from None
+    try:
+        return getattr(module, class_name)
+    except AttributeError:
+        raise ValueError(f"navigator {kind!r}: {module_name} has no {class_name}") from None
+
+
+class NavigatorSection(BaseModel):
+    """``navigator: {kind: reference_vo, params: {...}, timeout_s: 10}``.
+
+    timeout_s: longest time one frame may take in the navigator before the run records a hang.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    kind: str = "reference_vo"
+    params: dict[str, Any] = Field(default_factory=dict)
+    timeout_s: float = Field(30.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _validate_params(self) -> "NavigatorSection":
+        cls = navigator_class(self.kind)
+        params_model = getattr(cls, "Params", None)
+        if params_model is not None:
+            try:
+                params_model(**self.params)
+            except ValidationError as exc:  # one line naming navigator.params.<field>
+                err = exc.errors(include_url=False)[0]
+                where = ".".join(str(p) for p in err["loc"])
+                raise ValueError(f"params.{where}: {err['msg']} (navigator {self.kind!r})") from None
+        return self
+
+    def build(self):
+        """A new navigator instance of this kind with these params."""
+        cls = navigator_class(self.kind)
+        params_model = getattr(cls, "Params", None)
+        return cls(params_model(**self.params) if params_model is not None else dict(self.params))
