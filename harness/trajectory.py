@@ -30,7 +30,7 @@ from typing import Callable, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy.interpolate import BSpline
-from scipy.ndimage import gaussian_filter1d
+from scipy.ndimage import gaussian_filter1d, uniform_filter1d
 
 from harness.frames import NED_FROM_ENU
 from harness.geometry import euler_zyx_from_matrix
@@ -61,7 +61,9 @@ class TrajectorySection(BaseModel):
     its acceleration). altitude_reference: "agl" (above the terrain under the vehicle, following it with
     a low-pass of terrain_following_s), "home" (above the ground under the start point: what a
     barometric altitude hold flies) or "origin" (world z).
-    acceleration_mps2 / vertical_speed_mps: how speed and altitude changes are flown.
+    acceleration_mps2 / vertical_speed_mps: how speed and altitude changes are flown;
+    vertical_acceleration_mps2: the altitude profile is averaged over vertical_speed_mps /
+    vertical_acceleration_mps2 seconds, so that starting or stopping a climb stays within it.
     default_bank_deg: bank (or tilt) of turns whose radius is not given. smoothing_s: support of the
     smoothing kernel (corners of the reference become smooth over this time). angle_of_attack_deg:
     fixed-wing pitch above the flight path. drag_per_m: multirotor drag deceleration k |v| v, 1/m.
@@ -75,6 +77,7 @@ class TrajectorySection(BaseModel):
     segments: list[Primitive] = Field(min_length=1)
     acceleration_mps2: float = Field(default=1.0, gt=0)
     vertical_speed_mps: float = Field(default=2.5, gt=0)
+    vertical_acceleration_mps2: float = Field(default=1.0, gt=0)
     default_bank_deg: float = Field(default=25.0, gt=0, lt=80)
     smoothing_s: float = Field(default=2.0, ge=0.3)
     terrain_following_s: float = Field(default=3.0, ge=0)
@@ -311,6 +314,9 @@ def build_trajectory(section: TrajectorySection, ground_height_m: GroundHeight,
     greville = np.array([knots[i + 1:i + _DEGREE + 1].mean() for i in range(count)])
     xy, heading, alt = _reference(segments, start, greville, duration)
 
+    window = int(round(s.vertical_speed_mps / s.vertical_acceleration_mps2 / h))
+    if window > 1:  # climbs start and stop within the vertical acceleration (a box filter of the ramps)
+        alt = uniform_filter1d(alt, window, mode="nearest")
     home = float(np.asarray(ground_height_m(np.array([start.xy_m[0]]), np.array([start.xy_m[1]])),
                             dtype=float).reshape(-1)[0])
     if s.altitude_reference == "agl":

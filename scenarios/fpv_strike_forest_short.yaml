@@ -1,0 +1,27 @@
+# CI-short variant of fpv_strike_forest: the end of the launch climb and the start of the ingress,
+# 15 s at a quarter of the resolution.
+name: fpv_strike_forest_short
+description: "FPV strike over forest canopy, CI-short: 15 s of climb-out and ingress at 1/4 resolution"
+seed: 11
+terrain:
+  kind: forest_canopy
+  seed: 11
+  params: {}
+trajectory:
+  vehicle: multirotor
+  altitude_reference: agl
+  start: {position_m: [0.0, 0.0], altitude_m: 110.0, heading_deg: 60.0, speed_mps: 7.0}
+  vertical_speed_mps: 2.5
+  segments:
+    - {kind: climb, name: launch_climb, altitude_m: 120.0, speed_mps: 7.0}
+    - {kind: straight, name: ingress, duration_s: 11.0, speed_mps: 7.0}
+camera:
+  mode: 2028x1520
+  lens_mm: 6
+  fps: 30
+  render_scale: 0.25
+sensors:
+  imu: {rate_hz: 200}
+navigator: {kind: reference_vo}
+gate:
+  criteria: ["coverage >= 0.95"]
