@@ -54,7 +54,8 @@ def _top_view(path, gt, p, score):
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
     rmse = (score.get("ape_trans") or {}).get("rmse")
-    ax.set_title(f"Top view, align {score['alignment']['method']}" + (f", ATE RMSE {rmse:.3g} m" if rmse is not None else ""))
+    rmse_text = f", ATE RMSE {rmse:.3g} m" if rmse is not None else ""
+    ax.set_title(f"Top view, align {score['alignment']['method']}{rmse_text}")
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
     return _save(fig, path)

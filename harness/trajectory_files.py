@@ -176,8 +176,8 @@ def _check_stamps(path: Path, numbers, t: np.ndarray) -> None:
         return
     k = int(np.flatnonzero(d <= 0)[0]) + 1
     what = "repeats" if d[k - 1] == 0 else "goes backwards from"
-    raise HarnessError(f"{path}:{numbers[k]}: timestamp {float(t[k])!r} {what} {float(t[k - 1])!r} on line {numbers[k - 1]} "
-                       "(stamps must increase strictly)")
+    raise HarnessError(f"{path}:{numbers[k]}: timestamp {float(t[k])!r} {what} {float(t[k - 1])!r} "
+                       f"on line {numbers[k - 1]} (stamps must increase strictly)")
 
 
 def _frame_of(comments: list[str], default: str = "unknown") -> str:

@@ -14,7 +14,8 @@ import warnings
 from pathlib import Path
 
 from harness.errors import HarnessError
-from harness.gate import append_github_summary, evaluate_gate, flatten_metrics, gate_markdown, load_gate_file, write_junit
+from harness.gate import (append_github_summary, evaluate_gate, flatten_metrics, gate_markdown, load_gate_file,
+                          write_junit)
 from harness.scoring import ScoreOptions, evaluate, protocol_markdown
 from harness.scoring.alignment import ALIGN_METHODS, FRAME_STRATEGIES, M_FIX
 from harness.trajectory_files import FORMATS, RunTrajectories, read_run_dir, read_trajectory
@@ -47,8 +48,8 @@ def _lengths(text: str):
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("score", help="score an estimated trajectory against ground truth (ATE, RPE, KITTI, drift, gate)",
-                              description=__doc__.splitlines()[0])
+    p = subparsers.add_parser("score", description=__doc__.splitlines()[0],
+                              help="score an estimated trajectory against ground truth (ATE, RPE, KITTI, drift, gate)")
     p.add_argument("gt", type=Path, help="ground-truth file, or a run directory holding gt.tum and est.tum")
     p.add_argument("est", type=Path, nargs="?", help="estimate file (omit when GT is a run directory)")
     p.add_argument("--format", choices=sorted(FORMATS), help="format of both files (default: sniffed per file)")
@@ -69,13 +70,14 @@ def add_parser(subparsers) -> None:
     a.add_argument("--align-frames", choices=FRAME_STRATEGIES, help="which frames estimate the alignment")
     a.add_argument("--align-seed", type=int, help="seed of --align-frames random (default 0)")
     a.add_argument("--attitude", choices=("position", "procrustes"),
-                   help="rotation alignment: from the positions only (default) or + Procrustes offset (paper eq. 4-5)")
-    a.add_argument("--m-fix", choices=sorted(M_FIX), help="fixed axis correction left of the raw rotations (paper eq. 3)")
+                   help="rotation alignment: from the positions only (default) or + Procrustes offset (eq. 4-5)")
+    a.add_argument("--m-fix", choices=sorted(M_FIX), help="fixed axis correction left of the raw rotations (eq. 3)")
     r = p.add_argument_group("relative pose error (evo-compatible)")
     r.add_argument("--rpe-delta", type=float, help="window: D frames or metres (default 1)")
     r.add_argument("--rpe-unit", choices=("frames", "m"), help="unit of --rpe-delta (default frames)")
     r.add_argument("--rpe-pairs", choices=("estimate", "reference", "all"),
-                   help="path that measures windows: estimate (evo default) or reference; 'all': all pairs on the estimate")
+                   help="path that measures windows: estimate (evo default) or reference; "
+                        "'all': all pairs on the estimate")
     r.add_argument("--rpe-all-pairs", action="store_true", default=None, help="all pairs instead of consecutive ones")
     k = p.add_argument_group("drift and segments")
     k.add_argument("--kitti-lengths", type=_lengths, help="KITTI and drift window lengths, m (default 50,...,25600)")

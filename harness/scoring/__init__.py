@@ -10,7 +10,7 @@ result.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -93,7 +93,8 @@ class ScoreOptions:
         _choice("rpe_pairs_from", self.rpe_pairs_from, RPE_PAIRS_FROM)
         for name in ("t_max_diff", "min_coverage", "rpe_rel_tol", "drift_baseline_sigma"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0 and np.isfinite(value)):
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (number and value >= 0 and np.isfinite(value)):
                 raise ValueError(f"score option {name}: expected a finite number >= 0, got {value!r}")
         if not (isinstance(self.t_offset, (int, float)) and np.isfinite(self.t_offset)):
             raise ValueError(f"score option t_offset: expected a finite number of seconds, got {self.t_offset!r}")
@@ -103,8 +104,9 @@ class ScoreOptions:
             raise ValueError(f"score option rpe_delta: must be a whole number of frames, got {self.rpe_delta!r}")
         for name in ("kitti_step", "drift_stride", "align_seed"):
             value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < (0 if name == "align_seed" else 1):
-                raise ValueError(f"score option {name}: expected an integer >= 1, got {value!r}")
+            least = 0 if name == "align_seed" else 1
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < least:
+                raise ValueError(f"score option {name}: expected an integer >= {least}, got {value!r}")
         if self.n_align is not None and (not isinstance(self.n_align, (int, np.integer)) or self.n_align < 1):
             raise ValueError(f"score option n_align: expected an integer >= 1 or null, got {self.n_align!r}")
         if self.align_frames not in ("all",) and self.n_align is None:

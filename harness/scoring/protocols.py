@@ -36,7 +36,8 @@ class SegmentSpec:
 
     def __post_init__(self) -> None:
         if self.kind not in SEGMENT_KINDS:
-            raise ValueError(f"segment {self.name!r}: unknown kind {self.kind!r}, expected one of {', '.join(SEGMENT_KINDS)}")
+            raise ValueError(f"segment {self.name!r}: unknown kind {self.kind!r}, "
+                             f"expected one of {', '.join(SEGMENT_KINDS)}")
         if not (np.isfinite(self.lo) and np.isfinite(self.hi)) or not self.lo < self.hi:
             raise ValueError(f"segment {self.name!r}: need finite lo < hi, got {self.lo!r}, {self.hi!r}")
         if not self.name:

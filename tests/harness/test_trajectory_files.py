@@ -45,7 +45,7 @@ def test_euroc_round_trip_and_quaternion_order(tmp_path, poses):
 
 
 def test_euroc_ground_truth_layout_with_extra_columns(tmp_path):
-    text = ("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], v_RS_R_x\n"
+    text = ("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], v\n"
             "1403636580838555648,4.688319,-1.786938,0.783338,0.534108,-0.153029,-0.827383,-0.082152,0.1\n"
             "1403636580843555328,4.688177,-1.786770,0.787350,0.534640,-0.152990,-0.826976,-0.082863,0.1\n")
     (tmp_path / "data.csv").write_text(text)

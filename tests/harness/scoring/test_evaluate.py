@@ -90,7 +90,8 @@ def test_nothing_matched_is_an_error_even_when_forced(mission):
 
 def test_collinear_ground_truth_is_a_clear_error():
     n = 50
-    gt = StampedPoses(np.arange(n) * 0.1, np.c_[np.arange(n), np.zeros(n), np.zeros(n)], np.tile([0, 0, 0, 1.0], (n, 1)))
+    line = np.c_[np.arange(n), np.zeros(n), np.zeros(n)]
+    gt = StampedPoses(np.arange(n) * 0.1, line, np.tile([0, 0, 0, 1.0], (n, 1)))
     with pytest.raises(ValueError, match="degenerate"):
         evaluate(gt, gt)
     assert evaluate(gt, gt, ScoreOptions(align="origin"))["ape_trans"]["rmse"] == 0.0

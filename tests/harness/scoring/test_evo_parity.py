@@ -8,6 +8,7 @@ and error_array.npy. If the install fails the test fails with pip's message (CI 
 
 from __future__ import annotations
 
+import fcntl
 import io
 import json
 import os
@@ -36,19 +37,23 @@ def _evo_venv() -> Path:
     marker = root / ".vo-harness-installed"
     if marker.exists():
         return root
-    # a venv cannot be moved (its scripts name their interpreter), so it is built in place and
-    # marked complete at the end; a half-built one from an interrupted run is rebuilt
-    shutil.rmtree(root, ignore_errors=True)
     root.parent.mkdir(parents=True, exist_ok=True)
-    steps = ([sys.executable, "-m", "venv", str(root)],
-             [str(root / "bin" / "python"), "-m", "pip", "install", "--quiet", f"evo=={EVO_VERSION}"])
-    for cmd in steps:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
-        if proc.returncode != 0:
-            shutil.rmtree(root, ignore_errors=True)
-            pytest.fail(f"could not install evo=={EVO_VERSION} for the parity test ({' '.join(cmd[:3])}...): "
-                        f"{(proc.stderr or proc.stdout).strip()[-1500:]}")
-    marker.write_text(EVO_VERSION + "\n")
+    with open(root.with_name(root.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # another test run may be building it right now
+        if marker.exists():
+            return root
+        # a venv cannot be moved (its scripts name their interpreter), so it is built in place and
+        # marked complete at the end; a half-built one from an interrupted run is rebuilt
+        shutil.rmtree(root, ignore_errors=True)
+        steps = ([sys.executable, "-m", "venv", str(root)],
+                 [str(root / "bin" / "python"), "-m", "pip", "install", "--quiet", f"evo=={EVO_VERSION}"])
+        for cmd in steps:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+            if proc.returncode != 0:
+                shutil.rmtree(root, ignore_errors=True)
+                pytest.fail(f"could not install evo=={EVO_VERSION} for the parity test ({' '.join(cmd[:3])}...): "
+                            f"{(proc.stderr or proc.stdout).strip()[-1500:]}")
+        marker.write_text(EVO_VERSION + "\n")
     return root
 
 

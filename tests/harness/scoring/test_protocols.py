@@ -64,7 +64,8 @@ def test_nl_runs_are_aligned_on_their_own(setup, transform):
 def test_altitude_bands_select_revisits(mission):
     gt = mission(1000)
     z = gt.xyz_m[:, 2]
-    score = evaluate(gt, gt, ScoreOptions(segments=[("low", "altitude", 0.0, 120.0), ("high", "altitude", 120.0, 500.0)]))
+    bands = [("low", "altitude", 0.0, 120.0), ("high", "altitude", 120.0, 500.0)]
+    score = evaluate(gt, gt, ScoreOptions(segments=bands))
     rows = {r["name"]: r for r in score["protocols"]["segments"]}
     assert rows["low"]["frames"] == int((z < 120).sum()) and rows["high"]["frames"] == int((z >= 120).sum())
     assert rows["low"]["GS"]["ate_rmse_m"] == pytest.approx(0.0, abs=1e-9)

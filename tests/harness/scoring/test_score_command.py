@@ -105,5 +105,6 @@ def test_drop_invalid_warning_reaches_the_json(files, capsys, tmp_path):
     (tmp_path / "nan.tum").write_text("\n".join(lines) + "\n")
     code, _, out = run_json(capsys, ["score", str(d / "gt.tum"), str(tmp_path / "nan.tum")])
     assert code == 2 and "nan.tum:6: NaN" in out.err
-    code, score, _ = run_json(capsys, ["score", str(d / "gt.tum"), str(tmp_path / "nan.tum"), "--drop-invalid", "--json"])
+    code, score, _ = run_json(capsys, ["score", str(d / "gt.tum"), str(tmp_path / "nan.tum"), "--drop-invalid",
+                                       "--json"])
     assert code == 0 and any("dropped 1 of 1200 poses" in w for w in score["warnings"])
