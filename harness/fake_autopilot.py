@@ -188,6 +188,7 @@ class FakeAutopilot:
         if isinstance(msg, (mavlink2.MAVLink_bad_data, mavlink2.MAVLink_unknown)):
             self.counters["bad_data"] += 1
             return
+        self.counters["messages"] += 1
         verdict = self._verifier.verdict(msg)
         if verdict not in ACCEPTED:
             self.counters[f"signing_{verdict}"] += 1

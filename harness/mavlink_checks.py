@@ -31,6 +31,7 @@ STATUSES = ("pass", "warn", "fail", "skip")
 HEALTH_TIMEOUT_S = 0.300          # AP_VISUALODOM_TIMEOUT_MS
 EKF_MIN_INTERVAL_S = 0.020        # extNavIntervalMin_ms
 JITTER_MAX_LAG_MS = 500           # JitterCorrection default max lag
+CLAMPED_LAG_FRACTION = 0.8        # a lag this close to the maximum counts as clamped (transport jitter aside)
 POS_ERR_MAX_M = 100.0
 ANG_ERR_MAX_RAD = 1.5
 VISO_DELAY_MAX_MS = 250.0
@@ -448,7 +449,7 @@ def check_timestamp_monotonic(v: LinkView) -> CheckResult:
         per_type[message_name(msgid)] = float(np.median(v.arrival_s[idx][sel] - usec[sel] * 1e-6))
     bases_differ = len(per_type) > 1 and (max(per_type.values()) - min(per_type.values())) > 1.0
     lag = v.ap_lag_ms[idx]
-    clamped = lag >= JITTER_MAX_LAG_MS - 1.0 + v.cfg.viso_delay_ms
+    clamped = lag >= CLAMPED_LAG_FRACTION * JITTER_MAX_LAG_MS + v.cfg.viso_delay_ms
     dt = float(np.median(np.diff(v.arrival_s[idx]))) if len(idx) > 1 else 0.0
     details = {"backward_jumps": int(back.sum()), "arrival_minus_usec_s_by_type": per_type,
                "ardupilot_lag_clamped_samples": int(clamped.sum()),
