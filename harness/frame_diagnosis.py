@@ -131,8 +131,7 @@ def describe_rotation(rx_from_ned: np.ndarray, candidates: list[tuple[str, np.nd
 
 def _associate(t_s: np.ndarray, gt: StampedPoses) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ground truth at times t_s: (mask (N,), positions NED (M, 3), rotations ned_from_body (M, 3, 3))."""
-    order = np.argsort(gt.t_s, kind="stable")
-    gt_t = gt.t_s[order]
+    gt_t, order = np.unique(gt.t_s, return_index=True)  # sorted, one pose per time (Slerp needs that)
     inside = (t_s >= gt_t[0]) & (t_s <= gt_t[-1]) if len(gt_t) > 1 else np.zeros(len(t_s), bool)
     if not inside.any():
         return inside, np.zeros((0, 3)), np.zeros((0, 3, 3))

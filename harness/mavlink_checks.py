@@ -176,12 +176,14 @@ class LinkView:
 
     @cached_property
     def time_base(self) -> dict:
-        """median(arrival - message time) and whether it is within TIME_BASE_TOLERANCE_S."""
+        """median(arrival - message time); ok when within TIME_BASE_TOLERANCE_S and the timestamps are µs
+        (or too few to tell)."""
         m = self.timestamped
         if not m.any():
-            return {"ok": False, "offset_s": None}
+            return {"ok": False, "offset_s": None, "near": False}
         offset = float(np.median(self.arrival_s[m] - self.t_msg_s[m]))
-        return {"ok": abs(offset) <= TIME_BASE_TOLERANCE_S, "offset_s": offset}
+        near = abs(offset) <= TIME_BASE_TOLERANCE_S
+        return {"ok": near and (self.units_ok or self.unit_slope is None), "offset_s": offset, "near": near}
 
     @cached_property
     def unit_slope(self) -> float | None:
@@ -387,7 +389,7 @@ def check_time_base(v: LinkView) -> CheckResult:
     ahead = m & (v.t_msg_s - v.arrival_s > FUTURE_TOLERANCE_S)
     details = {"median_arrival_minus_message_s": offset, "time_offset_s": v.cfg.time_offset_s,
                "messages_from_the_future": int(ahead.sum())}
-    if not v.time_base["ok"]:
+    if not v.time_base["near"]:
         usec_s = float(np.median(v.rec.col("usec")[m])) * 1e-6
         hint = ""
         if abs(usec_s - time.time()) < 86400 * 3:
@@ -396,6 +398,9 @@ def check_time_base(v: LinkView) -> CheckResult:
                            f"timestamps are not exposure times on the agreed time base: they sit {offset:.6g} s from "
                            f"arrival (time_offset_s {v.cfg.time_offset_s}).{hint} Latency cannot be measured.",
                            first_row=_first(m), details=details)
+    if not v.time_base["ok"]:
+        return CheckResult("", "skip", 0, "usec is not in microseconds (see timestamp_units): no time base to check",
+                           details=details)
     if ahead.any():
         n = int(ahead.sum())
         return CheckResult("", "fail", n, f"{n} messages are stamped after they arrived (clocks disagree)",

@@ -69,9 +69,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise HarnessError(f"--listen {args.listen}: cannot bind: {exc.strerror}") from None
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    print(f"harness sink: listening on {config.listen.split(':', 1)[1].rsplit(':', 1)[0]}:{sink.port}, "
-          f"writing {out}", file=sys.stderr, flush=True)
     try:
+        print(f"harness sink: listening on {config.listen.split(':', 1)[1].rsplit(':', 1)[0]}:{sink.port}, "
+              f"writing {out}", file=sys.stderr, flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.1 if deadline is None else max(min(0.1, deadline - time.monotonic()), 0.0))

@@ -139,8 +139,10 @@ def test_non_unit_quaternion_is_caught():
 
 
 def test_milliseconds_in_usec_are_caught_as_500_ms_old():
-    c = check(vpe_stream(usec=lambda i, t: int(t * 1e3) + 1), "timestamp_units")
+    report = vpe_stream(usec=lambda i, t: int(t * 1e3) + 1)
+    c = check(report, "timestamp_units")
     assert c["status"] == "fail" and "milliseconds" in c["summary"]
+    assert check(report, "time_base")["status"] == "skip" and check(report, "latency")["status"] == "skip"
     assert c["details"]["ardupilot_lag_ms_median"] == pytest.approx(510.0, abs=15.0)
 
 
@@ -508,22 +510,33 @@ def test_cli_sink_writes_reports_and_survives_garbage(tmp_path):
     port = _free_port()
     from harness.mavlink_sender import MavlinkSender
 
-    def feed():
-        time.sleep(0.3)
+    done = threading.Event()
+
+    def feed():  # garbage and valid frames until the command has finished (some may precede its bind)
         with MavlinkSender(f"udpout:127.0.0.1:{port}") as tx:
-            for i in range(20):
+            i = 0
+            while not done.is_set():
                 tx.send_raw(GARBAGE[i % len(GARBAGE)])
                 tx.mav.vision_position_estimate_send(int(time.monotonic() * 1e6), i * 0.1, 0, -5, 0, 0, 0.1, cov21())
+                i += 1
                 time.sleep(0.01)
 
     thread = threading.Thread(target=feed)
     thread.start()
-    rc = main(["sink", "--listen", f"udpin:127.0.0.1:{port}", "--out", str(tmp_path), "--duration", "1.5"])
-    thread.join()
+    try:
+        rc = main(["sink", "--listen", f"udpin:127.0.0.1:{port}", "--out", str(tmp_path), "--duration", "1.0"])
+    finally:
+        done.set()
+        thread.join()
     assert rc in (0, 1)
     report = json.loads((tmp_path / "sink_report.json").read_text())
-    assert report["link"]["by_type"].get("VISION_POSITION_ESTIMATE") == 20
-    assert (tmp_path / "sink_report.md").exists() and (tmp_path / "mavlink.tlog").stat().st_size > 0
+    received = report["link"]["by_type"].get("VISION_POSITION_ESTIMATE", 0)
+    assert received >= 5 and report["checks"]["framing"]["count"] > 0
+    log = mavutil.mavlink_connection(str(tmp_path / "mavlink.tlog"))
+    n_logged = 0
+    while (m := log.recv_match(type="VISION_POSITION_ESTIMATE")) is not None:
+        n_logged += 1
+    assert n_logged == received and (tmp_path / "sink_report.md").exists()
 
 
 def test_cli_sink_bad_arguments_exit_2(capsys, tmp_path):
