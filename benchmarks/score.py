@@ -4,7 +4,8 @@
 
 Prints one JSON object: per size, the wall time of all metrics (evaluate() with four altitude
 segments, plus the Sim(3) APE and the three metre-window RPE variants evo is usually asked for),
-the time of the seven metrics shared with evo, and the peak resident memory of a fresh process
+its CPU time and the machine's load (wall times on a shared machine vary), the time of the
+seven metrics shared with evo, and the peak resident memory of a fresh process
 (bytes per pose, to show memory is linear in N). When an evo 1.38.1 virtual environment exists
 ($VO_HARNESS_EVO_VENV, ~/.cache/vo-harness/evo-venv-1.38.1 as the parity test builds it, or
 /work/evo-venv), evo's own time for the same seven metrics is measured in the same run on the
@@ -92,16 +93,18 @@ def one_size(n: int, repeat: int) -> dict:
     """Time all metrics and the shared seven on n poses (run in a fresh process for memory)."""
     gt, est = mission(n)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    times, shared_times = [], []
+    times, cpu_times, shared_times = [], [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         values = all_metrics(gt, est)
         times.append(time.perf_counter() - t0)
+        cpu_times.append(time.process_time() - c0)
         t0 = time.perf_counter()
         shared_seven(gt, est)
         shared_times.append(time.perf_counter() - t0)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return {"poses": n, "est_poses": len(est), "all_metrics_s": min(times), "all_metrics_runs_s": times,
+            "all_metrics_cpu_s": min(cpu_times), "load_average_1min": os.getloadavg()[0],
             "shared_seven_s": min(shared_times), "target_s": TARGETS_S.get(n),
             "meets_target": (min(times) < TARGETS_S[n]) if n in TARGETS_S else None,
             "peak_rss_bytes": int(peak), "data_rss_bytes": int(rss_before),

@@ -60,6 +60,15 @@ def test_all_pairs_match_evo_including_stationary_ties():
         assert list(zip(i.tolist(), j.tolist())) == evo_all_pairs(xyz, delta, 0.1 * delta)
 
 
+def test_all_pairs_exact_ties_take_the_first_index_like_argmin():
+    # steps of 0, 0.25, 0.5, 0.75 m: distances land exactly 0.25 m either side of delta
+    steps = np.random.default_rng(13).integers(0, 4, size=300) * 0.25
+    xyz = np.c_[np.cumsum(steps), np.zeros(300), np.zeros(300)]
+    for delta, tol in ((1.0, 0.3), (2.125, 0.2), (5.0, 0.0)):
+        i, j = pairs_by_path(xyz, delta, rel_tol=tol / delta, all_pairs=True)
+        assert list(zip(i.tolist(), j.tolist())) == evo_all_pairs(xyz, delta, tol)
+
+
 def test_consecutive_pairs_match_evo():
     xyz = np.cumsum(np.random.default_rng(12).uniform(0, 2, size=(500, 3)), axis=0)
     for delta in (1.0, 7.5, 40.0):
