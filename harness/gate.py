@@ -24,9 +24,9 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
 
 from harness.errors import HarnessError
+from harness.yaml_files import load_yaml
 
 OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt, "==": operator.eq, "!=": operator.ne}
 VERDICTS = ("pass", "fail", "missing")
@@ -227,19 +227,7 @@ _PROFILE_KEYS = {"name", "description", "criteria", "score"}
 def load_gate_file(path: str | Path) -> GateProfile:
     """Read a gate profile YAML; HarnessError naming the file and the field on any problem."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise HarnessError(f"{path}: no such gate file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise HarnessError(f"{path}: cannot read the gate file: {exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f":{mark.line + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise HarnessError(f"{path}{where}: invalid YAML: {problem}") from None
+    data = load_yaml(path, "gate")
     if not isinstance(data, dict):
         raise HarnessError(f"{path}: expected a mapping with 'criteria' (a list of 'metric OP number' strings)")
     unknown = sorted(set(map(str, data)) - _PROFILE_KEYS)

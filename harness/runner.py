@@ -66,16 +66,33 @@ def _resolve_gate_file(profile: str, scenario_path: Path | None) -> Path:
     raise HarnessError(f"gate profile {profile!r}: no such file (looked beside the scenario and in the project)")
 
 
-def gate_criteria(scenario: Scenario, scenario_path: Path | None, gate_file: Path | None):
-    """The scenario's gate: its profile file's criteria, its inline criteria, and --gate FILE's."""
-    criteria, names = [], []
+@dataclass(frozen=True)
+class GatePlan:
+    """What the run is judged by: criteria (the profile files', then the scenario's inline ones), the
+    profile names, and the score options (a profile's ``score:`` block under the scenario's own)."""
+
+    criteria: list
+    name: str | None
+    score_options: object
+
+
+def gate_plan(scenario: Scenario, scenario_path: Path | None, gate_file: Path | None) -> GatePlan:
+    """The scenario's gate: its profile file, its inline criteria, and --gate FILE."""
+    from harness.scoring import ScoreOptions
+
+    criteria, names, score = [], [], {}
     for path in ([_resolve_gate_file(scenario.gate.profile, scenario_path)] if scenario.gate.profile else []) + \
             ([Path(gate_file)] if gate_file else []):
         profile = load_gate_file(path)
         criteria += list(profile.criteria)
         names.append(profile.name)
+        score.update(profile.score)
     criteria += list(scenario.gate.criteria)
-    return criteria, "+".join(names) or None
+    try:
+        options = ScoreOptions.from_dict({**score, **scenario.score})
+    except (TypeError, ValueError) as exc:
+        raise HarnessError(f"score options of gate {'+'.join(names)} and scenario {scenario.name!r}: {exc}") from None
+    return GatePlan(criteria, "+".join(names) or None, options)
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path | None = None,
@@ -84,7 +101,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
     (before anything runs); a navigator failure or a failed gate is a result, not an exception."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    criteria, gate_name = gate_criteria(scenario, scenario_path, gate_file)
+    plan = gate_plan(scenario, scenario_path, gate_file)
     wall0 = time.perf_counter()
     source = FrameSource(scenario)
     n_frames = len(source) if max_frames is None else min(len(source), int(max_frames))
@@ -154,7 +171,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
     write_tum(out / "gt.tum", gt)
     write_tum(out / "est.tum", est_poses)
     sink_report = sink.write_reports(out, gt=gt, body_from_cam=calibration.body_from_cam)
-    score, score_sim3, score_error = _score(gt, est_poses, scenario)
+    score, score_sim3, score_error = _score(gt, est_poses, plan.score_options)
     wall_s = time.perf_counter() - wall0
     run_info = {
         "frames_scheduled": len(source), "frames_run": frames_done, "frames_dropped_by_camera":
@@ -170,10 +187,10 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
     }
     extra = _extra_metrics(run_info, sink_report, score)
     metrics = flatten_metrics(score or {}, extra)
-    gate = evaluate_gate(criteria, metrics, profile=gate_name)
+    gate = evaluate_gate(plan.criteria, metrics, profile=plan.name)
     passed = gate.passed and failure is None and not interrupted
     if recording is not None:
-        _log_alignment(recording, gt, est_poses, scenario)
+        _log_alignment(recording, gt, est_poses, plan.score_options)
         recording.close()
     plots = []
     if score is not None:
@@ -190,11 +207,10 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
     return RunResult(0 if passed else 1, out, report)
 
 
-def _score(gt: StampedPoses, est: StampedPoses, scenario: Scenario):
-    """(SE(3)-or-scenario score, Sim(3) score, error text) from the received poses."""
+def _score(gt: StampedPoses, est: StampedPoses, options):
+    """(score with the run's options (SE(3) by default), Sim(3) score, error text) from the received poses."""
     from harness.scoring import evaluate
 
-    options = scenario.score_options()
     try:
         primary = evaluate(gt, est, options)
         sim3 = evaluate(gt, est, options.replace(align="sim3")) if options.align != "sim3" else primary
@@ -217,12 +233,12 @@ def _extra_metrics(run: dict, sink: dict, score: dict | None) -> dict:
     return {k: v for k, v in extra.items() if v is not None}
 
 
-def _log_alignment(recording: Recording, gt: StampedPoses, est: StampedPoses, scenario: Scenario) -> None:
+def _log_alignment(recording: Recording, gt: StampedPoses, est: StampedPoses, options) -> None:
     """The aligned estimate and its error per frame into the recording (nothing if it cannot be aligned)."""
     from harness.scoring import aligned_pairs
 
     try:
-        pairs = aligned_pairs(gt, est, scenario.score_options().replace(force=True))
+        pairs = aligned_pairs(gt, est, options.replace(force=True))
     except (ValueError, ArithmeticError):
         return
     gi = pairs.association.gt_index

@@ -11,11 +11,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from harness.camera import CameraSection
 from harness.errors import HarnessError
+from harness.yaml_files import load_yaml
 from harness.mavlink_config import MavlinkSection
 from harness.renderer import RendererSection
 from harness.sensors import SensorsSection
@@ -84,12 +84,6 @@ class Scenario(BaseModel):
             raise ValueError(f"score: {exc}") from None
         return self
 
-    def score_options(self):
-        """The harness.scoring.ScoreOptions this scenario asks for."""
-        from harness.scoring import ScoreOptions
-
-        return ScoreOptions.from_dict(self.score)
-
 
 def _location(loc: tuple) -> str:
     return ".".join(str(part) for part in loc if not str(part).startswith("function-")) or "(top level)"
@@ -124,19 +118,7 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
     """Read and validate a scenario YAML file (safe loader). ``overrides``: nested dict merged on top
     (e.g. from --navigator or test fixtures)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise HarnessError(f"{path}: no such scenario file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise HarnessError(f"{path}: cannot read the scenario: {exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise HarnessError(f"{path}{where}: not valid YAML: {problem}") from None
+    data = load_yaml(path, "scenario")
     if overrides:
         data = merge_dicts(data if isinstance(data, dict) else {}, overrides)
     return parse_scenario(data, path)

@@ -98,7 +98,7 @@ def test_shipped_profiles_load_and_evaluate(score):
 
 
 @pytest.mark.parametrize("body, message", [
-    ("criteria: [ate_rmse_m <= 3\n", r"bad.yaml:\d+: invalid YAML"),
+    ("criteria: [ate_rmse_m <= 3\n", r"bad.yaml:\d+:\d+: not valid YAML"),
     ("- a\n- b\n", "expected a mapping with 'criteria'"),
     ("name: x\ncriteria: []\n", "criteria: expected a non-empty list"),
     ("criteria:\n  - ate_rmse_m <= 3\n  - coverage >>= 1\n", r"criteria\[1\]: cannot parse"),
