@@ -28,7 +28,7 @@ from harness.frame_source import FrameSource
 from harness.gate import evaluate_gate, flatten_metrics, load_gate_file, write_junit, append_github_summary
 from harness.mavlink_sink import MavlinkSink
 from harness.mission_clock import LockstepClock
-from harness.navigator_host import InProcessHost, NavigatorFailure
+from harness.navigator_host import HOSTS, NavigatorFailure
 from harness.poses import StampedPoses
 from harness.recording import Recording
 from harness.scenario import Scenario
@@ -110,7 +110,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
     run_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
     clock = LockstepClock(0.0)
     sink = MavlinkSink(scenario.mavlink.sink, tlog_path=out / "mavlink.tlog", clock=clock).start()
-    host = InProcessHost(scenario.navigator, scenario.mavlink.bridge, f"udpout:127.0.0.1:{sink.port}",
+    host = HOSTS[scenario.navigator.resolved_isolation](scenario.navigator, scenario.mavlink.bridge, f"udpout:127.0.0.1:{sink.port}",
                          out / "navigator.log")
     recording = None
     if scenario.recording.enabled:

@@ -10,7 +10,7 @@ so a user's navigator plugs in without editing this file.
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -38,16 +38,24 @@ def navigator_class(kind: str):
 
 
 class NavigatorSection(BaseModel):
-    """``navigator: {kind: reference_vo, params: {...}, timeout_s: 10}``.
+    """``navigator: {kind: reference_vo, params: {...}, isolation: subprocess, timeout_s: 10}``.
 
-    timeout_s: longest time one frame may take in the navigator before the run records a hang.
+    isolation: "in_process" (called directly) or "subprocess" (its own process, so a crash, an
+    exit() or a hang becomes a recorded failure); None takes the navigator class's ``ISOLATION``
+    (default "in_process"). timeout_s: longest time one frame may take (subprocess isolation).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: str = "reference_vo"
     params: dict[str, Any] = Field(default_factory=dict)
+    isolation: Literal["in_process", "subprocess"] | None = None
     timeout_s: float = Field(30.0, gt=0.0)
+
+    @property
+    def resolved_isolation(self) -> str:
+        """The isolation this navigator runs with."""
+        return self.isolation or getattr(navigator_class(self.kind), "ISOLATION", "in_process")
 
     @model_validator(mode="after")
     def _validate_params(self) -> "NavigatorSection":
