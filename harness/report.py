@@ -111,7 +111,7 @@ def report_markdown(r: dict) -> str:
         lines += [f"> No score: {r['score_error']}", ""]
     lines += ["## Gate", "", "| criterion | value | verdict |", "|---|---|---|"]
     for c in r["gate"]["criteria"]:
-        lines.append(f"| `{c['text']}` | {_f(c.get('value'), 4)} | {c['verdict']} |")
+        lines.append(f"| `{c['name']}` | {_f(c.get('value'), 4)} | {c['verdict']} |")
     if not r["gate"]["criteria"]:
         lines.append("| (no criteria) | | |")
     cov = score.get("coverage") or {}

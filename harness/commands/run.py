@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
              if ate is not None and cov is not None else f"{verdict}: {scenario.name}: no score ({r.get('score_error')})"]
     for c in r["gate"]["criteria"]:
         if c["verdict"] != "pass":
-            lines.append(f"  gate {c['verdict']}: {c['text']} ({c['reason']})")
+            lines.append(f"  gate {c['verdict']}: {c['name']} ({c['reason']})")
     if r["run"].get("navigator_failure"):
         f = r["run"]["navigator_failure"]
         lines.append(f"  navigator {f['kind']}: {f['message']}")
