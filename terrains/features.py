@@ -1,0 +1,393 @@
+"""Scattered objects shared by the kinds: trees, roads, buildings, and their shadows.
+
+Objects are placed by hashing integer cell indices (a jittered grid), so every object exists
+independently of which tile asks for it: a tree that straddles two tiles is splatted identically
+into both. Splats write heights *relative to the local ground* (metres) and an owner id per
+sample; kinds combine them with ground heights and colours.
+
+Arrays: positions are ENU metres (float64), heights metres (float32). Grids are north-up
+``SampleGrid``s; outputs are (ny, nx) arrays on them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from terrains import noise
+from terrains.base import SampleGrid
+
+
+@dataclass(frozen=True)
+class Trees:
+    """n trees. x_m, y_m: crown centres (n,) float64, ENU metres. radius_m: crown radius (n,).
+    height_m: crown top above the ground (n,). depth: visible crown depth as a fraction of the height
+    (n,) in (0, 1]. cone: crown profile, 1 a cone (spruce), 0 a dome (birch) (n,). colour: (n, 3)
+    float32 display colour of the crown. All float arrays except x, y are float32."""
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    radius_m: np.ndarray
+    height_m: np.ndarray
+    depth: np.ndarray
+    cone: np.ndarray
+    colour: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.x_m)
+
+    def select(self, mask: np.ndarray) -> "Trees":
+        return Trees(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})
+
+    @staticmethod
+    def empty() -> "Trees":
+        f64, f32 = np.zeros(0), np.zeros(0, np.float32)
+        return Trees(f64, f64, f32, f32, f32, f32, np.zeros((0, 3), np.float32))
+
+    @staticmethod
+    def concat(parts: list["Trees"]) -> "Trees":
+        return Trees(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Trees)})
+
+
+def cells_over(bounds_m: tuple[float, float, float, float], cell_m: float, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Integer cell indices (k,), (k,) of a cell_m lattice overlapping the bounds grown by margin_m."""
+    x0, y0, x1, y1 = bounds_m
+    cx = np.arange(math.floor((x0 - margin_m) / cell_m), math.floor((x1 + margin_m) / cell_m) + 1, dtype=np.int64)
+    cy = np.arange(math.floor((y0 - margin_m) / cell_m), math.floor((y1 + margin_m) / cell_m) + 1, dtype=np.int64)
+    gx, gy = np.meshgrid(cx, cy)
+    return gx.ravel(), gy.ravel()
+
+
+def caster_bounds(bounds_m: tuple[float, float, float, float], sun: np.ndarray,
+                  max_height_m: float) -> tuple[float, float, float, float]:
+    """The bounds grown towards the sun by the longest shadow, so that objects outside a grid that
+    shade it are found too."""
+    from terrains.shading import shadow_offset_per_m
+
+    ox, oy = shadow_offset_per_m(sun) * max_height_m  # shadows fall at +offset from their casters
+    x0, y0, x1, y1 = bounds_m
+    return x0 - max(ox, 0.0), y0 - max(oy, 0.0), x1 - min(ox, 0.0), y1 - min(oy, 0.0)
+
+
+def cell_uniforms(cx: np.ndarray, cy: np.ndarray, seed: int, salt: int, n: int) -> np.ndarray:
+    """(n, k) float32 uniforms in [0, 1) per cell: the random numbers that place and shape its object."""
+    return np.stack([noise.uniform(seed, salt, cx, cy, j) for j in range(n)])
+
+
+def _stamp_axes(grid: SampleGrid, x_m: np.ndarray, y_m: np.ndarray, half: int):
+    """Column and row index arrays (n, 1, S) and (n, S, 1) of a (2*half+1)^2 stamp round each centre."""
+    offs = np.arange(-half, half + 1, dtype=np.int64)
+    c = np.rint((x_m / grid.unit_m - grid.offset - grid.gx[0]) / grid.step).astype(np.int64)
+    r = np.rint((grid.gy[0] - (y_m / grid.unit_m - grid.offset)) / grid.step).astype(np.int64)
+    return c[:, None, None] + offs[None, None, :], r[:, None, None] + offs[None, :, None]
+
+
+def _stamp_coords(grid: SampleGrid, cols: np.ndarray, rows: np.ndarray):
+    """Stamp indices -> (valid mask (n, S, S), x (n, 1, S), y (n, S, 1) in metres, clipped indices)."""
+    ny, nx = grid.shape
+    valid = (cols >= 0) & (cols < nx) & (rows >= 0) & (rows < ny)
+    cc, rc = np.clip(cols, 0, nx - 1), np.clip(rows, 0, ny - 1)
+    return valid, grid.x_m[cc], grid.y_m[rc], cc, rc
+
+
+def _near(grid: SampleGrid, x_m: np.ndarray, y_m: np.ndarray, reach_m) -> np.ndarray:
+    """Indices of the objects centred at (x_m, y_m) whose reach (scalar or (n,)) touches the grid."""
+    x0, y0, x1, y1 = grid.bounds_m()
+    dx = np.maximum(np.maximum(x0 - x_m, x_m - x1), 0.0)
+    dy = np.maximum(np.maximum(y0 - y_m, y_m - y1), 0.0)
+    return np.nonzero((dx < reach_m) & (dy < reach_m))[0]
+
+
+def splat_crowns(grid: SampleGrid, trees: Trees) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Crowns on a grid -> (height above ground (ny, nx) float32, owner tree (ny, nx) int32 or -1,
+    radial position d/r within the owner's crown (ny, nx) float32). Overlaps keep the higher crown."""
+    ny, nx = grid.shape
+    top = np.zeros(ny * nx, dtype=np.float32)
+    owner = np.full(ny * nx, -1, dtype=np.int32)
+    radial = np.ones(ny * nx, dtype=np.float32)
+    if len(trees) == 0:
+        return top.reshape(ny, nx), owner.reshape(ny, nx), radial.reshape(ny, nx)
+    keep = _near(grid, trees.x_m, trees.y_m, trees.radius_m)
+    if len(keep) == 0:
+        return top.reshape(ny, nx), owner.reshape(ny, nx), radial.reshape(ny, nx)
+    near = trees.select(keep)
+    half = int(math.ceil(float(near.radius_m.max()) / grid.spacing_m)) + 1
+    cols, rows = _stamp_axes(grid, near.x_m, near.y_m, half)
+    valid, xs, ys, cc, rc = _stamp_coords(grid, cols, rows)
+    dx = (xs - near.x_m[:, None, None]).astype(np.float32)
+    dy = (ys - near.y_m[:, None, None]).astype(np.float32)
+    r = near.radius_m[:, None, None]
+    q = (dx * dx + dy * dy) / (r * r)
+    inside = valid & (q < np.float32(1.0))
+    t = np.sqrt(q[inside])
+    tid = np.broadcast_to(keep.astype(np.int32)[:, None, None], inside.shape)[inside]
+    cone = trees.cone[tid]
+    z = trees.height_m[tid] * (np.float32(1.0) - trees.depth[tid] * (cone * t + (np.float32(1.0) - cone) * t * t))
+    idx = (np.broadcast_to(rc, inside.shape) * nx + np.broadcast_to(cc, inside.shape))[inside]
+    np.maximum.at(top, idx, z)
+    win = z >= top[idx]
+    owner[idx[win]] = tid[win]
+    radial[idx[win]] = t[win]
+    return top.reshape(ny, nx), owner.reshape(ny, nx), radial.reshape(ny, nx)
+
+
+def splat_tree_shadows(grid: SampleGrid, trees: Trees, sun: np.ndarray, above_ground: np.ndarray,
+                       softness: float = 0.25) -> np.ndarray:
+    """Shadow cast by the crowns onto lower surfaces -> (ny, nx) float32 in [0, 1] (1 = full shadow).
+
+    A crown of radius r at mid height h casts an ellipse r x r/sin(elevation) centred h*cot(elevation)
+    away from the sun. It darkens only samples lower than half the caster's height (``above_ground``
+    is the (ny, nx) height of each sample above the ground), so the sunlit tops of neighbours stay lit.
+    """
+    ny, nx = grid.shape
+    shade = np.zeros(ny * nx, dtype=np.float32)
+    if len(trees) == 0 or sun[2] <= 0.0:
+        return shade.reshape(ny, nx)
+    from terrains.shading import shadow_offset_per_m
+
+    off = shadow_offset_per_m(sun)
+    length = float(np.hypot(*off))
+    ex, ey = (off / length) if length > 0 else (1.0, 0.0)
+    sin_el = float(sun[2])
+    mid = trees.height_m * (np.float32(1.0) - np.float32(0.5) * trees.depth)
+    cx = trees.x_m + off[0] * mid
+    cy = trees.y_m + off[1] * mid
+    a = np.minimum(trees.radius_m / np.float32(max(sin_el, 0.05)), trees.radius_m * np.float32(6.0))  # along
+    keep = _near(grid, cx, cy, a)
+    if len(keep) == 0:
+        return shade.reshape(ny, nx)
+    trees, cx, cy, a = trees.select(keep), cx[keep], cy[keep], a[keep]
+    b = trees.radius_m
+    reach = float(max(a.max(), b.max()))
+    half = int(math.ceil(reach / grid.spacing_m)) + 1
+    cols, rows = _stamp_axes(grid, cx, cy, half)
+    valid, xs, ys, cc, rc = _stamp_coords(grid, cols, rows)
+    dx = (xs - cx[:, None, None]).astype(np.float32)
+    dy = (ys - cy[:, None, None]).astype(np.float32)
+    u = (dx * np.float32(ex) + dy * np.float32(ey)) / a[:, None, None]
+    v = (dy * np.float32(ex) - dx * np.float32(ey)) / b[:, None, None]
+    q = u * u + v * v
+    inside = valid & (q < np.float32(1.0))
+    idx = (np.broadcast_to(rc, inside.shape) * nx + np.broadcast_to(cc, inside.shape))[inside]
+    limit = np.broadcast_to((np.float32(0.5) * trees.height_m)[:, None, None], inside.shape)[inside]
+    strength = np.clip((np.float32(1.0) - q[inside]) / np.float32(softness), 0.0, 1.0).astype(np.float32)
+    strength *= above_ground.reshape(-1)[idx] < limit
+    np.maximum.at(shade, idx, strength)
+    return shade.reshape(ny, nx)
+
+
+# ----------------------------------------------------------------------------------------- roads
+
+@dataclass(frozen=True)
+class Segments:
+    """n straight pieces of linear features (roads, tracks). a_m, b_m: (n, 2) float64 ENU end points."""
+
+    a_m: np.ndarray
+    b_m: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.a_m)
+
+
+def _bezier(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Quadratic Bezier points: p0, p1 (control), p2 (k, 2); t (m,) -> (k, m, 2)."""
+    t = t[None, :, None]
+    return (1 - t) ** 2 * p0[:, None, :] + 2 * (1 - t) * t * p1[:, None, :] + t * t * p2[:, None, :]
+
+
+@dataclass(frozen=True)
+class RoadNetwork:
+    """A road graph on a jittered lattice of nodes ``spacing_m`` apart. Each edge between lattice
+    neighbours exists with probability ``keep`` and bends as a quadratic Bezier curve."""
+
+    seed: int
+    salt: int
+    spacing_m: float
+    keep: float = 0.7
+    bend: float = 0.25
+    pieces: int = 10
+
+    def node_xy(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Lattice indices (k,) -> node positions (k, 2), metres."""
+        jx = noise.uniform(self.seed, self.salt, i, j, 1).astype(np.float64) - 0.5
+        jy = noise.uniform(self.seed, self.salt, i, j, 2).astype(np.float64) - 0.5
+        return np.stack([(i + 0.5 + 0.5 * jx) * self.spacing_m, (j + 0.5 + 0.5 * jy) * self.spacing_m], axis=-1)
+
+    def edges_near(self, bounds_m: tuple[float, float, float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Edges that may pass within the bounds -> start (k, 2), control (k, 2), end (k, 2) points."""
+        i, j = cells_over(bounds_m, self.spacing_m, 1.5 * self.spacing_m)
+        starts, ctrls, ends = [], [], []
+        for axis, (di, dj) in enumerate(((1, 0), (0, 1))):
+            exists = noise.uniform(self.seed, self.salt, i, j, 10 + axis) < np.float32(self.keep)
+            ii, jj = i[exists], j[exists]
+            p0, p2 = self.node_xy(ii, jj), self.node_xy(ii + di, jj + dj)
+            d = p2 - p0
+            normal = np.stack([-d[:, 1], d[:, 0]], axis=-1)
+            u = noise.uniform(self.seed, self.salt, ii, jj, 20 + axis).astype(np.float64) - 0.5
+            starts.append(p0)
+            ctrls.append((p0 + p2) / 2 + normal * (u * 2 * self.bend)[:, None])
+            ends.append(p2)
+        return np.concatenate(starts), np.concatenate(ctrls), np.concatenate(ends)
+
+    def segments_near(self, bounds_m: tuple[float, float, float, float], margin_m: float) -> Segments:
+        """The straight pieces of the edges whose bounding boxes come within margin_m of the bounds."""
+        p0, p1, p2 = self.edges_near(bounds_m)
+        pts = _bezier(p0, p1, p2, np.linspace(0.0, 1.0, self.pieces + 1))
+        a = pts[:, :-1].reshape(-1, 2)
+        b = pts[:, 1:].reshape(-1, 2)
+        x0, y0, x1, y1 = bounds_m
+        lo, hi = np.minimum(a, b) - margin_m, np.maximum(a, b) + margin_m
+        keep = (hi[:, 0] >= x0) & (lo[:, 0] <= x1) & (hi[:, 1] >= y0) & (lo[:, 1] <= y1)
+        return Segments(a[keep], b[keep])
+
+    def sites(self, bounds_m: tuple[float, float, float, float], prob: float, salt: int, per_site: int):
+        """Building sites beside the roads: for nodes drawn with probability ``prob``, up to
+        ``per_site`` spots along the node's first edge -> (positions (k, 2), road tangents (k, 2) unit,
+        side (k,) +-1, node ids (k,) int64)."""
+        p0, p1, p2 = self.edges_near(bounds_m)
+        if len(p0) == 0:
+            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64)
+        # key each edge by its rounded start point (stable whatever the query box)
+        key_i = np.floor(p0[:, 0] / self.spacing_m).astype(np.int64)
+        key_j = np.floor(p0[:, 1] / self.spacing_m).astype(np.int64)
+        axis = (np.abs(p2[:, 0] - p0[:, 0]) < np.abs(p2[:, 1] - p0[:, 1])).astype(np.int64)
+        chosen = noise.uniform(self.seed, salt, key_i, key_j, axis) < np.float32(prob)
+        pos, tan, side, ids = [], [], [], []
+        for k in range(per_site):
+            u = noise.uniform(self.seed, salt, key_i, key_j, axis, 100 + k)
+            take = chosen & (u < np.float32(0.75))
+            t = 0.05 + 0.02 * k + 0.03 * u.astype(np.float64)
+            t = np.where(take, t, 0.5)
+            tt = t[:, None]
+            point = (1 - tt) ** 2 * p0 + 2 * (1 - tt) * tt * p1 + tt * tt * p2
+            deriv = 2 * (1 - tt) * (p1 - p0) + 2 * tt * (p2 - p1)
+            deriv /= np.linalg.norm(deriv, axis=1, keepdims=True)
+            pos.append(point[take])
+            tan.append(deriv[take])
+            side.append(np.where(k % 2 == 0, 1.0, -1.0) * np.ones(int(take.sum())))
+            ids.append((key_i * 1_000_003 + key_j * 2 + axis)[take] * 8 + k)
+        return np.concatenate(pos), np.concatenate(tan), np.concatenate(side), np.concatenate(ids)
+
+
+def _window(grid: SampleGrid, x0: float, y0: float, x1: float, y1: float) -> tuple[slice, slice] | None:
+    """Row and column slices of the grid samples inside a box, or None when empty."""
+    x, y = grid.x_m, grid.y_m
+    c0, c1 = np.searchsorted(x, x0, "left"), np.searchsorted(x, x1, "right")
+    r0 = len(y) - np.searchsorted(y[::-1], y1, "right")
+    r1 = len(y) - np.searchsorted(y[::-1], y0, "left")
+    if c1 <= c0 or r1 <= r0:
+        return None
+    return slice(int(r0), int(r1)), slice(int(c0), int(c1))
+
+
+def distance_to_segments(grid: SampleGrid, segs: Segments, max_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Distance to the nearest segment (ny, nx) float32 (max_m where none is nearer) and the signed
+    lateral offset from it (ny, nx) float32 (positive on the left of a->b)."""
+    ny, nx = grid.shape
+    dist = np.full((ny, nx), np.float32(max_m), dtype=np.float32)
+    lateral = np.zeros((ny, nx), dtype=np.float32)
+    x, y = grid.x_m, grid.y_m
+    for a, b in zip(segs.a_m, segs.b_m):
+        win = _window(grid, min(a[0], b[0]) - max_m, min(a[1], b[1]) - max_m,
+                      max(a[0], b[0]) + max_m, max(a[1], b[1]) + max_m)
+        if win is None:
+            continue
+        rs, cs = win
+        px = (x[cs][None, :] - a[0]).astype(np.float32)
+        py = (y[rs][:, None] - a[1]).astype(np.float32)
+        d = (b - a).astype(np.float32)
+        ll = float(d[0] * d[0] + d[1] * d[1])
+        if ll <= 0.0:
+            continue
+        t = np.clip((px * d[0] + py * d[1]) / np.float32(ll), 0.0, 1.0)
+        ex, ey = px - t * d[0], py - t * d[1]
+        dd = np.sqrt(ex * ex + ey * ey)
+        side = (d[0] * py - d[1] * px) / np.float32(math.sqrt(ll))
+        sub_d, sub_l = dist[rs, cs], lateral[rs, cs]  # views: slices, not copies
+        better = dd < sub_d
+        sub_d[better] = dd[better]
+        sub_l[better] = side[better]
+    return dist, lateral
+
+
+def distance_points_to_segments(x_m: np.ndarray, y_m: np.ndarray, segs: Segments) -> np.ndarray:
+    """Distance (k,) float64 from points (k,) to the nearest of the segments (inf when there are none)."""
+    if len(segs) == 0 or len(x_m) == 0:
+        return np.full(len(x_m), np.inf)
+    p = np.stack([x_m, y_m], axis=-1)[:, None, :]
+    a, b = segs.a_m[None], segs.b_m[None]
+    d = b - a
+    t = np.clip(np.sum((p - a) * d, axis=-1) / np.maximum(np.sum(d * d, axis=-1), 1e-12), 0.0, 1.0)
+    e = p - (a + t[..., None] * d)
+    return np.sqrt(np.sum(e * e, axis=-1)).min(axis=1)
+
+
+# ------------------------------------------------------------------------------------- buildings
+
+@dataclass(frozen=True)
+class Buildings:
+    """n gable-roofed buildings. centre_m: (n, 2) float64 ENU; axis: (n, 2) unit vector along the ridge;
+    half_len_m, half_wid_m: half extents along and across the ridge (n,); eave_m, ridge_m: heights above
+    the ground (n,); roof: (n, 3) float32 display colour."""
+
+    centre_m: np.ndarray
+    axis: np.ndarray
+    half_len_m: np.ndarray
+    half_wid_m: np.ndarray
+    eave_m: np.ndarray
+    ridge_m: np.ndarray
+    roof: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.centre_m)
+
+    def select(self, mask: np.ndarray) -> "Buildings":
+        return Buildings(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})
+
+
+def splat_buildings(grid: SampleGrid, bld: Buildings, sun: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Buildings on a grid -> (height above ground (ny, nx) float32, owner (ny, nx) int32 or -1,
+    cast shadow (ny, nx) float32 in [0, 1] on samples lower than half the eave)."""
+    ny, nx = grid.shape
+    top = np.zeros((ny, nx), dtype=np.float32)
+    owner = np.full((ny, nx), -1, dtype=np.int32)
+    shadow = np.zeros((ny, nx), dtype=np.float32)
+    if len(bld) == 0:
+        return top, owner, shadow
+    from terrains.shading import shadow_offset_per_m
+
+    off = shadow_offset_per_m(sun)
+    x, y = grid.x_m, grid.y_m
+    for k in range(len(bld)):
+        c, ax = bld.centre_m[k], bld.axis[k]
+        hl, hw = float(bld.half_len_m[k]), float(bld.half_wid_m[k])
+        reach = math.hypot(hl, hw)
+        sx, sy = off * float(bld.eave_m[k])
+        win = _window(grid, c[0] - reach + min(sx, 0), c[1] - reach + min(sy, 0),
+                      c[0] + reach + max(sx, 0), c[1] + reach + max(sy, 0))
+        if win is None:
+            continue
+        rs, cs = win
+        px = x[cs][None, :] - c[0]
+        py = y[rs][:, None] - c[1]
+
+        def local(qx, qy):
+            return (qx * ax[0] + qy * ax[1]).astype(np.float32), (qy * ax[0] - qx * ax[1]).astype(np.float32)
+
+        u, v = local(px, py)
+        inside = (np.abs(u) < hl) & (np.abs(v) < hw)
+        z = np.float32(bld.eave_m[k]) + np.float32(bld.ridge_m[k] - bld.eave_m[k]) * (
+            np.float32(1.0) - np.abs(v) / np.float32(hw))
+        sub_top, sub_own, sub_sh = top[rs, cs], owner[rs, cs], shadow[rs, cs]  # views
+        higher = inside & (z > sub_top)
+        sub_top[higher] = z[higher]
+        sub_own[higher] = k
+        cast = np.zeros(u.shape, dtype=bool)
+        for f in (0.2, 0.4, 0.6, 0.8, 1.0):  # the footprint swept towards its shadow's tip
+            us, vs = local(px - sx * f, py - sy * f)
+            cast |= (np.abs(us) < hl) & (np.abs(vs) < hw)
+        low = sub_top < np.float32(0.5 * float(bld.eave_m[k]))
+        sub_sh[cast & low] = 1.0
+    return top, owner, shadow
