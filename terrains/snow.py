@@ -1,0 +1,168 @@
+"""`snow`: open snow, the seed's worst case for feature tracking.
+
+Nearly uniform white with low-contrast wind drifts (sastrugi elongated east-west), sparse tracks,
+a few snow-laden spruces and leafless birches whose trunks cast long thin shadows under a low
+winter sun, and ice-crystal glitter: sparkles that come and go as the viewpoint moves, so the
+corners a detector finds on them do not persist from frame to frame (the kind is ``dynamic``:
+the glitter changes between animation phases, like a moving camera sees it change).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from terrains import features, noise
+from terrains.base import Sample, SampleGrid, Terrain
+from terrains.features import RoadNetwork, Trees
+from terrains.shading import gradients, lambert, mix, rgb, shadow_offset_per_m, sun_vector, to_uint8
+
+
+class SnowParams(BaseModel):
+    """Parameters for ``kind: snow``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    relief_m: float = Field(8.0, ge=0.0, le=400.0, description="amplitude of the ground under the snow")
+    drift_contrast: float = Field(0.3, ge=0.0, le=1.0, description="height of the wind drifts (0 = flat)")
+    tree_density: float = Field(0.03, ge=0.0, le=1.0, description="share of 8 m cells holding a tree")
+    track_spacing_m: float = Field(500.0, ge=50.0, le=20000.0, description="mean spacing of ski/snowmobile tracks")
+    glitter: float = Field(0.6, ge=0.0, le=1.0, description="density of ice-crystal sparkles")
+    sun_azimuth_deg: float = Field(180.0, ge=-360.0, le=360.0)
+    sun_elevation_deg: float = Field(14.0, ge=3.0, le=90.0)
+    ambient: float = Field(0.6, ge=0.0, le=1.0, description="share of diffuse sky light (snow is lit by the sky)")
+
+
+SNOW = rgb(0.80, 0.82, 0.85)
+SKYLIGHT = rgb(0.86, 0.92, 1.06)  # tint of shade on snow: lit by the blue sky only
+SPRUCE = rgb(0.16, 0.22, 0.17)
+SNOWY_CROWN = rgb(0.70, 0.73, 0.75)
+BIRCH = rgb(0.50, 0.46, 0.43)
+TRACK = rgb(0.72, 0.75, 0.80)
+
+TREE_CELL_M = 8.0
+TRACK_HALF_M = 0.6
+S_LAND, S_DRIFT, S_TREES, S_TRACKS, S_GRAIN, S_GLITTER, S_DETAIL = range(1, 8)
+
+
+class SnowTerrain(Terrain):
+    """Snow-covered open land; see the module docstring. Params: SnowParams."""
+
+    Params = SnowParams
+    dynamic = True
+    n_phases = 4
+    _LAND = noise.octaves(25.0, 1600.0, gain=0.55)
+    _DRIFT = noise.octaves(0.5, 16.0, gain=0.75)
+
+    def __init__(self, params: SnowParams | None = None, *, seed: int = 0, texel_m: float = 0.05) -> None:
+        super().__init__(params, seed=seed, texel_m=texel_m)
+        p = self.params
+        self.sun = sun_vector(p.sun_azimuth_deg, p.sun_elevation_deg)
+        self.max_object_height_m = 16.0
+        self.relief_slack_m = 1.0 + 0.1 * p.relief_m + p.drift_contrast
+        self.tracks = RoadNetwork(self.seed, S_TRACKS, p.track_spacing_m, keep=0.5, bend=0.35, pieces=16)
+
+    def height_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        x, y = np.broadcast_arrays(np.asarray(x_m, np.float64), np.asarray(y_m, np.float64))
+        land = noise.fbm_points(x, y, *self._LAND, 1.0, self.seed, S_LAND)
+        return (np.float32(self.params.relief_m * 2.0) * land).astype(np.float64)
+
+    def _trees(self, bounds) -> tuple[Trees, np.ndarray]:
+        """Sparse trees near the bounds, and which of them are leafless birches (bool (n,))."""
+        p = self.params
+        cx, cy = features.cells_over(features.caster_bounds(bounds, self.sun, self.max_object_height_m),
+                                     TREE_CELL_M, 4.0)
+        u = features.cell_uniforms(cx, cy, self.seed, S_TREES, 5).astype(np.float64)
+        present = u[0] < p.tree_density
+        birch = u[1] < 0.6
+        x = (cx + 0.2 + 0.6 * u[2]) * TREE_CELL_M
+        y = (cy + 0.2 + 0.6 * u[3]) * TREE_CELL_M
+        size = (0.6 + 0.6 * u[4]).astype(np.float32)
+        radius = np.where(birch, 1.6, 1.3).astype(np.float32) * size
+        height = np.where(birch, 12.0, 11.0).astype(np.float32) * size
+        n = len(x)
+        colour = np.where(birch[:, None], BIRCH, SPRUCE).astype(np.float32)
+        trees = Trees(x, y, radius, height, np.where(birch, 0.5, 0.8).astype(np.float32),
+                      np.where(birch, 0.0, 1.0).astype(np.float32), colour)
+        keep = present
+        return trees.select(keep), birch[keep]
+
+    def _trunk_shadows(self, grid: SampleGrid, trees: Trees) -> np.ndarray:
+        """Long thin shadows of the trunks, (ny, nx) float32 in [0, 1]."""
+        ny, nx = grid.shape
+        out = np.zeros((ny, nx), dtype=np.float32)
+        off = shadow_offset_per_m(self.sun)
+        xs, ys = grid.x_m, grid.y_m
+        for k in range(len(trees)):
+            a = np.array([trees.x_m[k], trees.y_m[k]])
+            b = a + off * float(trees.height_m[k]) * 0.9
+            win = features._window(grid, min(a[0], b[0]) - 0.5, min(a[1], b[1]) - 0.5,
+                                   max(a[0], b[0]) + 0.5, max(a[1], b[1]) + 0.5)
+            if win is None:
+                continue
+            rs, cs = win
+            d, _ = features.distance_to_segments(
+                SampleGrid(grid.gx[cs], grid.gy[rs], grid.unit_m, grid.step, grid.offset),
+                features.Segments(a[None], b[None]), 1.0)
+            width = np.float32(0.12 + 0.05 * float(trees.radius_m[k]))
+            np.maximum(out[rs, cs], np.clip((width - d) / np.float32(max(grid.spacing_m, 0.04)), 0.0, 1.0),
+                       out=out[rs, cs])
+        return out
+
+    def sample(self, grid: SampleGrid) -> Sample:
+        p = self.params
+        s = grid.spacing_m
+        fine = grid.padded(1)
+        inner = (slice(1, -1), slice(1, -1))
+        c8 = fine.coarse(8)
+        land = noise.fbm_grid(c8.x_m, c8.y_m, *self._LAND, c8.spacing_m, self.seed, S_LAND)
+        ground = fine.upsample(c8, (np.float32(p.relief_m * 2.0) * land)[None])[0]
+        # sastrugi: drifts elongated along x (the wind), from 0.5 m to 16 m
+        drift = noise.fbm_grid(fine.x_m / 4.0, fine.y_m, *self._DRIFT, s / 4.0, self.seed, S_DRIFT)
+        relief = ground + np.float32(0.6 * p.drift_contrast) * drift
+        x0, y0, x1, y1 = fine.bounds_m()
+        trees, birch = self._trees((x0, y0, x1, y1))
+        crown, owner, radial = features.splat_crowns(fine, trees)
+        on_tree = owner >= 0
+        dzdx, dzdy = gradients(relief + crown, s)
+        shade = lambert(dzdx, dzdy, self.sun, p.ambient)
+        spruces = trees.select(~birch)
+        shadow = features.splat_tree_shadows(grid, spruces, self.sun, crown[inner])
+        shadow = np.maximum(shadow, np.float32(0.7) * self._trunk_shadows(grid, trees))
+        amb = np.float32(p.ambient)
+        lit = np.float32(1.0) - shadow
+        shade = amb + (shade - amb) * lit
+        # sky-lit shade is bluish: blend the tint in where direct sun is missing
+        tint = mix(SKYLIGHT, np.ones(3, np.float32), np.clip(lit * shade, 0.0, 1.0))
+        albedo = np.broadcast_to(SNOW, shade.shape + (3,)).copy()
+        segs = self.tracks.segments_near((x0, y0, x1, y1), TRACK_HALF_M + 1.0)
+        if len(segs):
+            dist, lateral = features.distance_to_segments(grid, segs, TRACK_HALF_M + 0.5)
+            groove = noise.ramp(dist, TRACK_HALF_M - 0.2, TRACK_HALF_M + 0.2)
+            albedo = mix(TRACK, albedo, groove)
+        if len(trees):
+            own = owner[inner]
+            crown_col = np.where(birch[np.maximum(own, 0)][..., None], BIRCH,
+                                 mix(SPRUCE, SNOWY_CROWN, noise.ramp(radial[inner], 0.2, 0.9)))
+            np.copyto(albedo, crown_col, where=on_tree[inner][..., None])
+        grain = noise.grain_grid(grid.gx, grid.gy, self.seed, S_GRAIN + 16 * grid.step)
+        detail = noise.fbm_grid(grid.x_m, grid.y_m, *noise.octaves(0.1, 0.4, 0.8), s, self.seed, S_DETAIL)
+        shade = shade * (np.float32(1.0) + np.float32(0.015) * detail + np.float32(0.01) * grain)
+        colour = albedo * (shade[..., None] * tint)
+        phases = np.repeat(colour[None], self.n_phases, axis=0)
+        if p.glitter > 0:
+            self._add_glitter(grid, phases, lit * (~on_tree[inner]))
+        surface = relief[inner]
+        return Sample(np.ascontiguousarray(surface, dtype=np.float32), to_uint8(phases))
+
+    def _add_glitter(self, grid: SampleGrid, phases: np.ndarray, sunlit: np.ndarray) -> None:
+        """Sparkles, a different set per phase, only where the sun reaches; (P, ny, nx, 3) in place.
+
+        A sparkle is one texel of a level-0 tile; coarser tiles average it away (fewer, dimmer)."""
+        prob = np.float32(0.004 * self.params.glitter)
+        level_dim = np.float32(1.0 / (1.0 + 3.0 * max(grid.spacing_m / self.texel_m - 1.0, 0.0)))
+        for k in range(len(phases)):
+            u = noise.grain_grid(grid.gx, grid.gy, self.seed, S_GLITTER * 1000 + k) * np.float32(0.5) + np.float32(0.5)
+            spark = (u < prob) & (sunlit > np.float32(0.5))
+            boost = np.float32(0.35) * level_dim * np.where(spark, np.float32(1.0), np.float32(0.0))
+            phases[k] += boost[..., None]
