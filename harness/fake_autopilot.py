@@ -25,8 +25,6 @@ Time is a mission clock (harness/mission_clock.py); the fake's "boot" is the clo
 
 from __future__ import annotations
 
-import threading
-import time
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -40,8 +38,8 @@ from harness.mavlink_signing import ACCEPTED, SignatureVerifier
 from harness.mavlink_wire import (MSG_ATT_POS_MOCAP, MSG_GLOBAL_VISION_POSITION_ESTIMATE, MSG_ODOMETRY,
                                   MSG_SET_GPS_GLOBAL_ORIGIN, MSG_TIMESYNC, MSG_VISION_POSITION_DELTA,
                                   MSG_VISION_POSITION_ESTIMATE, MSG_VISION_SPEED_ESTIMATE, mavlink2, new_parser)
-from harness.mission_clock import Clock, MonotonicClock
-from harness.udp_receiver import UdpReceiver
+from harness.mission_clock import Clock
+from harness.udp_receiver import UdpService
 
 VISION_TIMEOUT_S = 0.300
 EXTNAV_INTERVAL_MIN_MS = 20
@@ -84,15 +82,16 @@ class _Ekf:
     yaw_rad: float | None = None
 
 
-class FakeAutopilot:
+class FakeAutopilot(UdpService):
     """See the module docstring. ``counters`` names every outcome; ``lag_ms`` lists each timestamped
-    sample's (arrival s, lag ms) as ArduPilot's VISP log would show it."""
+    sample's (arrival s, lag ms) as ArduPilot's VISP log would show it. ``wait_for(n, timeout_s)``
+    waits until ``n`` frames have been taken off the wire (decoded or not)."""
+
+    _thread_name = "fake-autopilot"
 
     def __init__(self, config: FakeAutopilotConfig | None = None, clock: Clock | None = None) -> None:
         self.config = config or FakeAutopilotConfig()
-        self._clock = clock
-        self._host, self._port = parse_udp_endpoint(self.config.listen, "udpin")
-        self._cond = threading.Condition()
+        super().__init__(self.config.listen, clock)
         self._parser = new_parser()
         self._verifier = SignatureVerifier(signing_key_bytes(self.config.signing_key_hex),
                                            self.config.signing_allow_unsigned)
@@ -100,47 +99,10 @@ class FakeAutopilot:
         self._ekf = _Ekf()
         self._last_vision_s: float | None = None
         self._last_vpd_s: float | None = None
-        self._messages = 0
         self.counters: Counter[str] = Counter()
         self.lag_ms: list[tuple[float, float]] = []
         self.events: list[tuple[float, str]] = []
         self.origin: dict | None = None
-        self._receiver: UdpReceiver | None = None
-
-    # ---- life cycle ------------------------------------------------------------------------
-    def start(self) -> "FakeAutopilot":
-        if self._receiver is None:
-            self._clock = self._clock or MonotonicClock()
-            self._receiver = UdpReceiver(self._host, self._port, self.feed, self._clock, name="fake-autopilot")
-            self._receiver.start()
-        return self
-
-    def stop(self) -> None:
-        if self._receiver is not None:
-            self._receiver.stop()
-
-    def __enter__(self) -> "FakeAutopilot":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    @property
-    def port(self) -> int:
-        if self._receiver is None:
-            raise RuntimeError("FakeAutopilot: not started")
-        return self._receiver.port
-
-    def wait_for(self, n_messages: int, timeout_s: float) -> bool:
-        """Block until ``n_messages`` frames have been taken off the wire (decoded or not)."""
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while self._messages < n_messages:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cond.wait(left)
-            return True
 
     # ---- what a GCS would see --------------------------------------------------------------
     def _now(self, now_s: float | None) -> float:
@@ -202,8 +164,8 @@ class FakeAutopilot:
             return
         msgid = msg.get_msgId()
         if msgid in (MSG_VISION_POSITION_ESTIMATE, MSG_GLOBAL_VISION_POSITION_ESTIMATE):
-            q = matrix_from_euler_zyx(msg.yaw, msg.pitch, msg.roll) if np.isfinite([msg.roll, msg.pitch, msg.yaw]).all() \
-                else None
+            finite = np.isfinite([msg.roll, msg.pitch, msg.yaw]).all()
+            q = matrix_from_euler_zyx(msg.yaw, msg.pitch, msg.roll) if finite else None
             self._pose(msg.usec, (msg.x, msg.y, msg.z), q, msg.covariance, msg.reset_counter, 0, arrival_s)
         elif msgid == MSG_ODOMETRY:
             if msg.frame_id != mavlink2.MAV_FRAME_LOCAL_FRD or msg.child_frame_id != mavlink2.MAV_FRAME_BODY_FRD:

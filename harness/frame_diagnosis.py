@@ -75,11 +75,14 @@ def axis_mapping_words(rx_from_ned: np.ndarray) -> str | None:
 
 
 def _mount_candidates(body_from_cam: np.ndarray | None) -> list[tuple[str, np.ndarray]]:
+    standard = [("a nadir", BODY_FROM_CAM_NADIR[:3, :3]), ("a forward", BODY_FROM_CAM_FORWARD[:3, :3])]
     mounts = []
     if body_from_cam is not None:
-        mounts.append(("the given", np.asarray(body_from_cam, dtype=float)[:3, :3]))
-    for name, mount in (("a nadir", BODY_FROM_CAM_NADIR[:3, :3]), ("a forward", BODY_FROM_CAM_FORWARD[:3, :3])):
-        if not any(np.allclose(mount, m) for _, m in mounts):
+        given = np.asarray(body_from_cam, dtype=float)[:3, :3]
+        name = next((n for n, m in standard if np.allclose(m, given, atol=1e-6)), "the given")
+        mounts.append((name, given))
+    for name, mount in standard:
+        if not any(np.allclose(mount, m, atol=1e-6) for _, m in mounts):
             mounts.append((name, mount))
     return mounts
 
@@ -182,13 +185,15 @@ def _position_part(p_rx, q_ned, candidates) -> tuple[dict, str | None, np.ndarra
         rx_from_ned, ambiguous = _choose_planar(cands, scale, p_rx, q_ned)
     words = describe_rotation(rx_from_ned, candidates)
     aligned = (q_ned - q_ned.mean(0)) @ rx_from_ned.T * scale + p_rx.mean(0)
+    rms_m = float(np.sqrt(((p_rx - aligned) ** 2).sum(1).mean()))
     info.update(rx_from_ned=np.round(rx_from_ned, 4).tolist(), det=round(float(np.linalg.det(rx_from_ned)), 3),
-                scale=round(scale, 4), rms_after_alignment_m=round(float(np.sqrt(((p_rx - aligned) ** 2).sum(1).mean())), 4),
+                scale=round(scale, 4), rms_after_alignment_m=round(rms_m, 4),
                 vertical_sign_ambiguous=bool(ambiguous), words=words)
     finding = None if words == "ok" else f"positions: {words}"
     scale_ok = abs(scale - 1.0) <= 0.05
     if not scale_ok:
-        finding = (finding + "; " if finding else "positions: ") + f"scale {scale:.3f} (VO scale wrong, or VISO_SCALE needed)"
+        finding = ((finding + "; " if finding else "positions: ")
+                   + f"scale {scale:.3f} (VO scale wrong, or VISO_SCALE needed)")
     residual = None
     if words == "ok" and scale_ok:
         residual = (p_rx - p_rx.mean(0)) - (q_ned - q_ned.mean(0))
@@ -228,7 +233,8 @@ def _attitude_part(r_rx, r_gt, candidates, body_from_cam) -> tuple[dict, list[st
         info["body_from_sent"] = np.round(right, 4).tolist()
         for name, mount in _mount_candidates(body_from_cam):
             if _angle_deg(right, mount) <= MATCH_TOL_DEG:
-                words = f"camera attitude sent instead of the body's (camera frame sent without the body rotation, {name} camera)"
+                words = ("camera attitude sent instead of the body's (camera frame sent without the body "
+                         f"rotation, {name} camera)")
                 break
         else:
             words = f"body axes rotated by {np.degrees(rotation_angle_rad(right)):.0f} deg (wrong body_from_cam?)"

@@ -23,7 +23,6 @@ Usage::
 
 from __future__ import annotations
 
-import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -32,34 +31,38 @@ import numpy as np
 
 from harness.frames import enu_from_ned_pose
 from harness.mavlink_checks import LinkStats, LinkView, message_name, run_checks
-from harness.mavlink_config import COMPID_AUTOPILOT, SinkConfig, parse_udp_endpoint, signing_key_bytes
+from harness.mavlink_config import COMPID_AUTOPILOT, SinkConfig, signing_key_bytes
 from harness.mavlink_records import POSE_MESSAGE_IDS, RecordStore, Records, row_from_message
 from harness.mavlink_report import build_report, write_report_files
 from harness.mavlink_signing import ACCEPTED, SignatureVerifier
 from harness.mavlink_wire import (MSG_SET_GPS_GLOBAL_ORIGIN, StreamParserTally, message_summary,
                                   parse_datagram)
-from harness.mission_clock import Clock, MonotonicClock
+from harness.mission_clock import Clock
 from harness.poses import StampedPoses
 from harness.tlog import TlogWriter
-from harness.udp_receiver import UdpReceiver
+from harness.udp_receiver import UdpService
 
 _HEX_LIMIT_BYTES = 64
 
 
-class MavlinkSink:
-    """See the module docstring. Thread-safe: the receiver thread writes, any thread may read."""
+class MavlinkSink(UdpService):
+    """See the module docstring. Thread-safe: the receiver thread writes, any thread may read.
+
+    ``start()`` opens the tlog and binds ``config.listen``; ``stop()`` reads what is queued, stops and
+    closes the tlog; ``wait_for(n, timeout_s)`` waits for ``n`` intact messages (known id, valid CRC,
+    accepted by signing and routing or not).
+    """
+
+    _thread_name = "mavlink-sink"
 
     def __init__(self, config: SinkConfig, tlog_path: Path | None = None, clock: Clock | None = None) -> None:
+        super().__init__(config.listen, clock)
         self.config = config
         self.tlog_path = Path(tlog_path) if tlog_path is not None else None
-        self._clock = clock
-        self._host, self._port = parse_udp_endpoint(config.listen, "udpin")
-        self._cond = threading.Condition()
         self._store = RecordStore()
         self._verifier = SignatureVerifier(signing_key_bytes(config.signing_key_hex), config.signing_allow_unsigned)
         self._stream = StreamParserTally()
         self._datagrams = 0
-        self._messages = 0
         self._by_type: Counter[str] = Counter()
         self._bad: Counter[str] = Counter()
         self._first_bad: dict[str, dict] = {}
@@ -69,46 +72,14 @@ class MavlinkSink:
         self._sources: dict[str, dict] = {}
         self._span_s: list[float] = []
         self._tlog: TlogWriter | None = None
-        self._receiver: UdpReceiver | None = None
 
-    # ---- life cycle ------------------------------------------------------------------------
-    def start(self) -> "MavlinkSink":
-        """Open the tlog, bind the port and receive on a background thread."""
-        if self._receiver is not None:
-            return self
-        if self._clock is None:
-            self._clock = MonotonicClock()
-        if self.tlog_path is not None:
+    def _on_start(self) -> None:
+        if self.tlog_path is not None and self._tlog is None:
             self._tlog = TlogWriter(self.tlog_path)
-        self._receiver = UdpReceiver(self._host, self._port, self.ingest, self._clock, name="mavlink-sink")
-        try:
-            self._receiver.start()
-        except OSError:
-            self._receiver = None
-            if self._tlog is not None:
-                self._tlog.close()
-            raise
-        return self
 
-    def stop(self) -> None:
-        """Read what is queued, stop receiving, close the tlog. Safe to call twice."""
-        if self._receiver is not None:
-            self._receiver.stop()
+    def _on_stop(self) -> None:
         if self._tlog is not None:
             self._tlog.close()
-
-    def __enter__(self) -> "MavlinkSink":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    @property
-    def port(self) -> int:
-        """The bound UDP port (after start)."""
-        if self._receiver is None:
-            raise RuntimeError("MavlinkSink: not started")
-        return self._receiver.port
 
     @property
     def messages_received(self) -> int:
@@ -116,19 +87,8 @@ class MavlinkSink:
         with self._cond:
             return self._messages
 
-    def wait_for(self, n_messages: int, timeout_s: float) -> bool:
-        """Block until ``n_messages`` intact messages have arrived in all; False on timeout."""
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while self._messages < n_messages:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cond.wait(left)
-            return True
-
     # ---- receiving -------------------------------------------------------------------------
-    def ingest(self, data: bytes, source: tuple, arrival_s: float, unix_s: float | None = None) -> None:
+    def feed(self, data: bytes, source: tuple, arrival_s: float, unix_s: float | None = None) -> None:
         """Take one datagram (called by the receiver thread; public for replaying recorded traffic)."""
         unix_s = time.time() if unix_s is None else unix_s
         parsed = parse_datagram(data)

@@ -47,7 +47,8 @@ def _config(args: argparse.Namespace) -> SinkConfig:
                           sysid_this_mav=args.sysid, signing_key_hex=args.signing_key_hex,
                           time_offset_s=args.time_offset_s)
     except ValidationError as exc:
-        raise HarnessError("; ".join(f"--{str(e['loc'][0]).replace('_', '-')}: {e['msg']}" for e in exc.errors())) from None
+        problems = (f"--{str(e['loc'][0]).replace('_', '-')}: {e['msg']}" for e in exc.errors())
+        raise HarnessError("; ".join(problems)) from None
 
 
 def _raise_interrupt(signum, frame) -> None:

@@ -95,6 +95,13 @@ def test_good_stream_passes_every_applicable_check(tmp_path):
     json.dumps(report, allow_nan=False)
 
 
+def test_every_check_is_in_the_report_order_once():
+    from harness.mavlink_checks import CHECKS, REPORT_ORDER
+
+    assert sorted(REPORT_ORDER) == sorted(CHECKS) and len(set(REPORT_ORDER)) == len(REPORT_ORDER)
+    assert list(vpe_stream(n=3)["checks"]) == list(REPORT_ORDER)
+
+
 def test_sink_binds_localhost_by_default_and_rejects_implicit_hosts():
     assert SinkConfig().listen.startswith("udpin:127.0.0.1:")
     with MavlinkSink(SinkConfig()) as sink:
@@ -316,6 +323,21 @@ def test_global_vpe_with_lat_lon_is_caught():
                                                                                  -5.0, 0, 0, 0.1, cov21()))
     c = check(link.sink.report(), "message_types")
     assert c["status"] == "fail" and "lat/lon" in c["summary"]
+
+
+def test_vision_position_delta_rate_and_confidence():
+    def run(confidence):
+        with Loopback() as link:
+            for i in range(10):
+                t = i / RATE_HZ
+                link.send(t, lambda mav: mav.vision_position_delta_send(int(t * 1e6), 33333, [0, 0, 0.01],
+                                                                        [0.1, 0, 0], confidence))
+        return check(link.sink.report(), "message_types")
+
+    fast = run(80.0)
+    assert fast["status"] == "warn" and "less than 50 ms apart" in fast["summary"]
+    bad = run(150.0)
+    assert bad["status"] == "fail" and "confidences outside 0..100" in bad["summary"]
 
 
 def test_nothing_received_fails():

@@ -206,6 +206,7 @@ def test_seed_bridge_errors_are_each_caught():
     frames = checks["frame_conventions"]
     assert frames["status"] == "fail"
     assert "camera frame sent without the body rotation" in frames["summary"]
+    assert "forward-looking camera" in frames["summary"] and "a nadir camera" in frames["summary"]
     assert "yaw not sent" in frames["summary"]
     assert checks["time_base"]["status"] == "fail" and "Unix wall-clock" in checks["time_base"]["summary"]
     assert checks["addressing"]["status"] == "warn" and "255" in checks["addressing"]["summary"]
