@@ -143,7 +143,10 @@ class FakeAutopilot(UdpService):
                 self.counters["parser_reset"] += 1
             for msg in items:
                 self._messages += 1
-                self._handle(msg, source, arrival_s)
+                try:
+                    self._handle(msg, source, arrival_s)
+                except Exception:  # noqa: BLE001 - odd values in a message are that message's problem only
+                    self.counters["handler_error"] += 1
             self._cond.notify_all()
 
     def _handle(self, msg, source, arrival_s: float) -> None:

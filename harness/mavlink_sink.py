@@ -35,7 +35,7 @@ from harness.mavlink_config import COMPID_AUTOPILOT, SinkConfig, signing_key_byt
 from harness.mavlink_records import POSE_MESSAGE_IDS, RecordStore, Records, row_from_message
 from harness.mavlink_report import build_report, write_report_files
 from harness.mavlink_signing import ACCEPTED, SignatureVerifier
-from harness.mavlink_wire import (MSG_SET_GPS_GLOBAL_ORIGIN, StreamParserTally, message_summary,
+from harness.mavlink_wire import (MSG_SET_GPS_GLOBAL_ORIGIN, BadData, StreamParserTally, message_summary,
                                   parse_datagram)
 from harness.mission_clock import Clock
 from harness.poses import StampedPoses
@@ -102,7 +102,11 @@ class MavlinkSink(UdpService):
             for bad in parsed.bad:
                 self._count_bad(bad, source, arrival_s)
             for msg in parsed.messages:
-                self._take(msg, source, arrival_s)
+                try:
+                    self._take(msg, source, arrival_s)
+                except Exception as exc:  # noqa: BLE001 - one odd message must not cost the others
+                    self._count_bad(BadData("undecodable", bytes(msg.get_msgbuf()), f"{type(exc).__name__}: {exc}"),
+                                    source, arrival_s)
             self._cond.notify_all()
 
     def _count_bad(self, bad, source, arrival_s: float) -> None:

@@ -103,9 +103,8 @@ class UdpReceiver:
                 self.callback_errors += 1
                 self.last_error = f"recvfrom: {exc}"
                 return
-            arrival_s = self._clock()
             try:
-                self._on_datagram(data, source, arrival_s, time.time())
+                self._on_datagram(data, source, self._clock(), time.time())
             except Exception as exc:  # noqa: BLE001 - a bad datagram never stops the receiver
                 self.callback_errors += 1
                 self.last_error = f"{type(exc).__name__}: {exc}"

@@ -439,6 +439,23 @@ def test_bad_datagrams_never_stop_the_sink():
     assert sink.report()["link"]["datagrams"] == 301
 
 
+def test_odd_values_in_valid_frames_never_break_a_check():
+    inf, nan = float("inf"), float("nan")
+    with Loopback() as link:
+        link.send(0.0, lambda mav: mav.vision_position_estimate_send(0, inf, -inf, nan, inf, nan, -inf, [nan] * 21, 255))
+        link.send(0.01, lambda mav: mav.odometry_send(2**63, 20, 12, 1e38, -1e38, 0, [0, 0, 0, 0], nan, inf, 0, 0, 0, 0,
+                                                      [inf] * 21, [nan] * 21, 255, 0, -128))
+        link.send(0.02, lambda mav: mav.att_pos_mocap_send(5, [nan, 0, 0, 0], 0, 0, 0))
+        link.send(0.03, lambda mav: mav.vision_speed_estimate_send(2**64 - 1, nan, nan, nan))
+        link.send(0.04, lambda mav: mav.set_gps_global_origin_send(0, -2**31, 2**31 - 1, -2**31))
+        link.send(0.05, lambda mav: mav.vision_position_delta_send(1, 2**64 - 1, [inf] * 3, [nan] * 3, nan))
+    report = link.sink.report()
+    assert report["link"]["messages"] == 6
+    assert not [k for k, c in report["checks"].items() if "the check itself failed" in c["summary"]]
+    json.dumps(report, allow_nan=False)
+    assert check(report, "nan_inf")["status"] == "fail"
+
+
 def _signed_run(sender_key, sink_key, n=20, replay=0, radio=False):
     config = SinkConfig(signing_key_hex=sink_key.hex() if sink_key else None)
     with Loopback(config, signing_key=sender_key) as link:
