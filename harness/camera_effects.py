@@ -54,14 +54,33 @@ def vignetting_map(rays_xy_n: np.ndarray, corner_relative_illumination: float) -
 # -------------------------------------------------------------------------------------- Bayer mosaic
 
 
+#: The RGGB colour filter: ((row offset, column offset), colour channel) of each 2x2 lattice.
+BAYER_RGGB = (((0, 0), 0), ((0, 1), 1), ((1, 0), 1), ((1, 1), 2))
+
+
 def bayer_mosaic(rgb: np.ndarray) -> np.ndarray:
     """(H, W, 3) RGB (any dtype) -> (H, W) RGGB mosaic: R at (even row, even col), B at (odd, odd)."""
     h, w = rgb.shape[:2]
     out = np.empty((h, w), dtype=rgb.dtype)
-    out[0::2, 0::2] = rgb[0::2, 0::2, 0]
-    out[0::2, 1::2] = rgb[0::2, 1::2, 1]
-    out[1::2, 0::2] = rgb[1::2, 0::2, 1]
-    out[1::2, 1::2] = rgb[1::2, 1::2, 2]
+    for (a, b), channel in BAYER_RGGB:
+        out[a::2, b::2] = rgb[a::2, b::2, channel]
+    return out
+
+
+def lattice_maps(map_x: np.ndarray, map_y: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(H, W) remap maps -> the (map_x, map_y) of each BAYER_RGGB lattice, contiguous (H/2, W/2)."""
+    return [(np.ascontiguousarray(map_x[a::2, b::2]), np.ascontiguousarray(map_y[a::2, b::2]))
+            for (a, b), _ in BAYER_RGGB]
+
+
+def remap_mosaic(planes: tuple[np.ndarray, ...], maps: list[tuple[np.ndarray, np.ndarray]],
+                 shape: tuple[int, int]) -> np.ndarray:
+    """The RGGB mosaic of a remapped RGB image without remapping all three channels everywhere:
+    each lattice samples only its own colour plane. planes: cv2.split of the (Hc, Wc, 3) source;
+    maps: lattice_maps of the (H, W) remap. Equal to bayer_mosaic(cv2.remap(rgb, ...))."""
+    out = np.empty(shape, dtype=planes[0].dtype)
+    for ((a, b), channel), (mx, my) in zip(BAYER_RGGB, maps):
+        out[a::2, b::2] = cv2.remap(planes[channel], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return out
 
 
@@ -131,42 +150,49 @@ class SensorNoise:
         out = g * g * var_e / self.photosites
         return out + (1.0 / 12.0 if c.quantise else 0.0)
 
-    def expose(self, electrons: np.ndarray, analog_gain: float, unit_normal: np.ndarray | None) -> np.ndarray:
-        """(H, W) float32 mean photo-electrons per photosite -> (H, W) raw DN.
+    def expose(self, electrons: np.ndarray, analog_gain: float, unit_normal: np.ndarray | None,
+               sign: float = 1.0) -> np.ndarray:
+        """(H, W[, C]) float32 mean photo-electrons per photosite -> same-shape raw DN.
 
         Shot and read noise are one Gaussian with the summed variance (the normal approximation of the
-        Poisson count; read noise dominates where it is poor), scaled from ``unit_normal`` (H, W) N(0, 1)
-        (None: no noise). The charge clips at the full well, the DN at [0, 2^bits - 1]; rounding when
-        quantise. Returns uint16 when quantised, float32 otherwise.
+        Poisson count; read noise dominates where it is poor), scaled from ``unit_normal`` N(0, 1) of the
+        same shape times ``sign`` (None: no noise). The charge clips at the full well, the DN at
+        [0, 2^bits - 1], rounded to the nearest code when quantise. Returns uint16 when quantised,
+        float32 otherwise. (OpenCV does the arithmetic: one pass per operation over the frame.)
         """
         c = self.config
         g = self.conversion_gain_dn_per_e(analog_gain)
         n = float(self.photosites)
         signal = np.asarray(electrons, dtype=np.float32)
+        noise = signal
+        noise_gain = 0.0
         if unit_normal is not None and (c.shot or c.read):
             read_var = self.read_noise_e(analog_gain) ** 2 if c.read else 0.0
             if c.shot:
-                sigma = np.sqrt((signal + np.float32(read_var)) / np.float32(n))
+                sigma = cv2.sqrt(cv2.addWeighted(signal, 1.0 / n, signal, 0.0, read_var / n))
+                noise = cv2.multiply(sigma, unit_normal, scale=float(sign))
             else:
-                sigma = np.float32(math.sqrt(read_var / n))
-            signal = signal + sigma * unit_normal
-        np.minimum(signal, np.float32(c.full_well_e), out=signal)
-        dn = signal * np.float32(g)
-        dn += np.float32(self.black_level_dn)
-        np.clip(dn, 0.0, self.white_level_dn, out=dn)
-        if c.quantise:
-            return np.rint(dn).astype(np.uint16)
-        return dn
+                noise = cv2.multiply(unit_normal, float(sign) * math.sqrt(read_var / n))
+            noise_gain = g
+        # DN = black + g (signal + noise), clipped where the charge reaches the full well (the same as
+        # clipping the charge, the map being increasing) and at the ADC's range
+        top = min(self.white_level_dn, self.black_level_dn + g * c.full_well_e)
+        if c.quantise:  # rounds half to even and saturates at 0, as np.rint + clip would
+            dn = cv2.addWeighted(signal, g, noise, noise_gain, self.black_level_dn, dtype=cv2.CV_16U)
+            return cv2.min(dn, float(math.floor(top)) if top < self.white_level_dn else top)
+        dn = cv2.addWeighted(signal, g, noise, noise_gain, self.black_level_dn)
+        return np.clip(dn, 0.0, top, out=dn)
 
 
 class NoisePool:
     """Seeded unit Gaussian fields of shape (H, W), one per frame index, reproducible in any order.
 
-    pooled: one (H + 2 pad, W + 2 pad) pool drawn once; frame i takes a window at a random offset, with
-    random flips and sign, all drawn from (seed, i). fresh: a new field from (seed, i) every frame.
+    pooled: one (H + 2 pad, W + 2 pad) pool drawn once; frame i takes the window at a random offset
+    (one of (2 pad + 1)^2) with a random sign, both drawn from (seed, i): a view, no copy. fresh: a new
+    field from (seed, i) every frame.
     """
 
-    PAD = 64
+    PAD = 96
     STREAM = 0x6E6F
 
     def __init__(self, shape: tuple[int, int], seed: int, sampling: str = "pooled") -> None:
@@ -178,22 +204,22 @@ class NoisePool:
     def _rng(self, *key: int) -> np.random.Generator:
         return np.random.default_rng(np.random.SeedSequence([self.seed, self.STREAM, *key]))
 
-    def field(self, index: int, channel: int = 0) -> np.ndarray:
-        """(H, W) float32 N(0, 1) field of frame ``index`` (and colour ``channel`` when each channel
-        has its own noise); a read-only view when pooled."""
+    def draw(self, index: int, channel: int = 0) -> tuple[np.ndarray, float]:
+        """(field, sign): an (H, W) float32 N(0, 1) field (a read-only view when pooled) and +-1 to multiply
+        it by, for frame ``index`` (and colour ``channel`` when each channel has its own noise)."""
         h, w = self.shape
         if self.sampling == "fresh":
-            return self._rng(1, index, channel).standard_normal((h, w), dtype=np.float32)
+            return self._rng(1, index, channel).standard_normal((h, w), dtype=np.float32), 1.0
         if self._pool is None:
             self._pool = self._rng(0).standard_normal((h + 2 * self.PAD, w + 2 * self.PAD), dtype=np.float32)
             self._pool.flags.writeable = False
-        rng = self._rng(2, index, channel)
-        dy, dx = (int(v) for v in rng.integers(0, 2 * self.PAD + 1, size=2))
-        flip_y, flip_x, negate = (bool(v) for v in rng.integers(0, 2, size=3))
-        view = self._pool[dy:dy + h, dx:dx + w]
-        view = view[::-1] if flip_y else view
-        view = view[:, ::-1] if flip_x else view
-        return -view if negate else view
+        dy, dx, negate = (int(v) for v in self._rng(2, index, channel).integers(0, 2 * self.PAD + 1, size=3))
+        return self._pool[dy:dy + h, dx:dx + w], (-1.0 if negate % 2 else 1.0)
+
+    def field(self, index: int, channel: int = 0) -> np.ndarray:
+        """The signed field of ``draw`` as one array."""
+        field, sign = self.draw(index, channel)
+        return field if sign > 0 else -field
 
 
 def isp_lut(noise: SensorNoise, digital_gain: float) -> np.ndarray:

@@ -299,6 +299,10 @@ class CameraModel:
     def _remap(self, canvas: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
         return cv2.remap(canvas, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
+    @cached_property
+    def _static_lattice_maps(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        return camera_effects.lattice_maps(self._reprojector.static_x, self._reprojector.static_y)
+
     def _static(self, rgb: np.ndarray, linear: bool, bayer: bool) -> np.ndarray:
         """One render, lens only -> delivered geometry (uint8 RGB, or linear float32 RGB / mosaic)."""
         if self._identity_canvas:
@@ -308,10 +312,24 @@ class CameraModel:
             ox, oy = cxc - self.cx_px, cyc - self.cy_px
             if self.distortion_model == "none" and float(ox).is_integer() and float(oy).is_integer():
                 out = rgb[int(oy):int(oy) + self.height_px, int(ox):int(ox) + self.width_px]
+            elif linear and bayer:
+                mosaic = camera_effects.remap_mosaic(cv2.split(rgb), self._static_lattice_maps,
+                                                     (self.height_px, self.width_px))
+                return camera_effects.linearise(mosaic)
             else:
                 rp = self._reprojector
                 out = self._remap(rgb, rp.static_x, rp.static_y)
         return self._to_working(out, linear, bayer)
+
+    def _resample(self, rgb: np.ndarray, planes, maps: tuple[np.ndarray, np.ndarray], linear: bool,
+                  bayer: bool) -> np.ndarray:
+        """Canvas -> working image through (H, W) float32 maps of canvas coordinates. planes: cv2.split
+        of rgb (shared by the samples of one render) for the mosaic path, else None."""
+        if linear and bayer:
+            mosaic = camera_effects.remap_mosaic(planes, camera_effects.lattice_maps(*maps),
+                                                 (self.height_px, self.width_px))
+            return camera_effects.linearise(mosaic)
+        return self._to_working(self._remap(rgb, *maps), linear, bayer)
 
     def _to_working(self, rgb_u8: np.ndarray, linear: bool, bayer: bool) -> np.ndarray:
         """uint8 RGB in delivered geometry -> the working image: linear mosaic (bayer), linear RGB
@@ -326,15 +344,23 @@ class CameraModel:
     def _add(acc: np.ndarray | None, image: np.ndarray, weight) -> np.ndarray:
         """acc + weight * image in float32; weight a scalar or (H,) per-row weights."""
         w = np.asarray(weight, dtype=np.float32)
-        if w.ndim == 1:
-            w = w.reshape((-1,) + (1,) * (image.ndim - 1))
-        term = image.astype(np.float32, copy=False) * w
-        return term if acc is None else acc + term
+        if w.ndim == 0:
+            if acc is None:
+                return cv2.multiply(image, float(w), dtype=cv2.CV_32F)
+            return cv2.scaleAdd(image.astype(np.float32, copy=False), float(w), acc)
+        term = image.astype(np.float32)
+        term *= w.reshape((-1,) + (1,) * (image.ndim - 1))
+        if acc is None:
+            return term
+        acc += term
+        return acc
 
     @staticmethod
     def _finish(acc: np.ndarray, linear: bool) -> np.ndarray:
-        """A weighted sum back to the working type (uint8 when there is no radiometry)."""
-        return acc if linear else np.clip(np.rint(acc), 0, 255).astype(np.uint8)
+        """A weighted sum back to the working type (uint8, rounded, when there is no radiometry)."""
+        if linear:
+            return acc
+        return cv2.addWeighted(acc, 1.0, acc, 0.0, 0.0, dtype=cv2.CV_8U)
 
     def _reprojected(self, rgb, depth, t_s, exposure_s, world_from_cam_at, linear, bayer):
         """Rolling shutter + blur from one render by moving rays to their rows' instants."""
@@ -356,12 +382,19 @@ class CameraModel:
             count = int(min(blur.max_samples, max(1, math.ceil(blur_px / blur.sample_spacing_px))))
         taus = exposure_s * ((np.arange(count) + 0.5) / count - 0.5)
         grids = maps_at(taus)
+        planes = cv2.split(rgb) if linear and bayer else None
         if count == 1:
-            return self._to_working(self._remap(rgb, *rp.full_map(grids[0])), linear, bayer), 1
+            return self._resample(rgb, planes, rp.full_map(grids[0]), linear, bayer), 1
         acc = None
         for g in grids:
-            acc = self._add(acc, self._to_working(self._remap(rgb, *rp.full_map(g)), linear, bayer), 1.0 / count)
-        return self._finish(acc, linear), count
+            image = self._resample(rgb, planes, rp.full_map(g), linear, bayer)
+            if linear:
+                acc = self._add(acc, image, 1.0 / count)
+            else:  # display-space uint8 samples: an exact integer sum, then one rounded division
+                acc = image.astype(np.uint16) if acc is None else cv2.add(acc, image, dtype=cv2.CV_16U)
+        if linear:
+            return acc, count
+        return cv2.convertScaleAbs(acc, alpha=1.0 / count), count
 
     def _multi_rendered(self, rgb, t_s, exposure_s, render_at, linear, bayer):
         """Rolling shutter + blur from K renders blended per row."""
@@ -391,16 +424,21 @@ class CameraModel:
     def _sensor(self, index: int, linear: np.ndarray, state, bayer: bool) -> np.ndarray:
         """Linear working image -> delivered uint8 RGB through exposure, noise, ADC and ISP."""
         effects = self.section.effects
-        scale = np.float32(effects.exposure.white_electrons_per_s * state.exposure_s)
-        electrons = linear * scale
-        if self._vignetting is not None:
-            electrons *= self._vignetting if electrons.ndim == 2 else self._vignetting[..., None]
-        unit = None
+        scale = float(effects.exposure.white_electrons_per_s * state.exposure_s)
+        if self._vignetting is None:
+            electrons = cv2.multiply(linear, scale)
+        elif linear.ndim == 2:
+            electrons = cv2.multiply(linear, self._vignetting, scale=scale)
+        else:
+            electrons = linear * (self._vignetting[..., None] * np.float32(scale))
+        unit, sign = None, 1.0
         if effects.noise.enabled and (effects.noise.shot or effects.noise.read):
             pool = self._noise_pool
-            unit = pool.field(index) if electrons.ndim == 2 else \
-                np.stack([pool.field(index, channel) for channel in range(3)], axis=-1)
-        raw = self._adc.expose(electrons, state.analog_gain, unit)
+            if electrons.ndim == 2:
+                unit, sign = pool.draw(index)
+            else:
+                unit = np.stack([pool.field(index, channel) for channel in range(3)], axis=-1)
+        raw = self._adc.expose(electrons, state.analog_gain, unit, sign)
         self.auto_exposure.update(camera_effects.normalised_mean(raw, self.noise))
         out = camera_effects.apply_isp(raw, self.noise, effects.exposure.digital_gain)
         return camera_effects.demosaic(out) if bayer else out

@@ -127,12 +127,14 @@ class Reprojector:
     def grid_maps(self, cam_ref_from_cam_rows: np.ndarray, inverse_depth: np.ndarray) -> np.ndarray:
         """(S, gr, 4, 4) pose of each grid row's camera (S samples per row) in the reference (render)
         camera, and (gr, gc) inverse depth -> (S, gr, gc, 2) canvas pixel of each grid point."""
-        r = cam_ref_from_cam_rows[..., :3, :3]  # (S, gr, 3, 3)
-        t = cam_ref_from_cam_rows[..., :3, 3]   # (S, gr, 3)
-        p = np.einsum("sgij,gcj->sgci", r, self._grid_rays) + t[:, :, None, :] * inverse_depth[None, :, :, None]
-        z = np.where(np.abs(p[..., 2]) > 1e-9, p[..., 2], 1e-9)
+        r = cam_ref_from_cam_rows[..., :3, :3][:, :, None]   # (S, gr, 1, 3, 3)
+        t = cam_ref_from_cam_rows[..., :3, 3][:, :, None]    # (S, gr, 1, 3)
+        x, y = self._grid_rays[..., 0], self._grid_rays[..., 1]   # (gr, gc), ray z = 1
+        # p = R (x, y, 1) + t / depth, written out per component (cheaper than a general einsum)
+        p = [r[..., i, 0] * x + r[..., i, 1] * y + r[..., i, 2] + t[..., i] * inverse_depth for i in range(3)]
+        z = np.where(np.abs(p[2]) > 1e-9, p[2], 1e-9)
         k = self.canvas_matrix
-        return np.stack([k[0, 0] * p[..., 0] / z + k[0, 2], k[1, 1] * p[..., 1] / z + k[1, 2]], axis=-1)
+        return np.stack([k[0, 0] * p[0] / z + k[0, 2], k[1, 1] * p[1] / z + k[1, 2]], axis=-1)
 
     def full_map(self, grid_map: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(gr, gc, 2) canvas pixels of the grid -> (H, W) float32 map_x, map_y: the static map plus the
@@ -140,9 +142,10 @@ class Reprojector:
         delta = (grid_map - self._grid_static).astype(np.float32)
         g = self.grid
         size = (self.grid_cols * g, self.grid_rows * g)
-        dx = cv2.resize(delta[..., 0], size, interpolation=cv2.INTER_LINEAR)[: self.height, : self.width]
-        dy = cv2.resize(delta[..., 1], size, interpolation=cv2.INTER_LINEAR)[: self.height, : self.width]
-        return self.static_x + dx, self.static_y + dy
+        dx = cv2.resize(np.ascontiguousarray(delta[..., 0]), size, interpolation=cv2.INTER_LINEAR)
+        dy = cv2.resize(np.ascontiguousarray(delta[..., 1]), size, interpolation=cv2.INTER_LINEAR)
+        return (cv2.add(self.static_x, dx[: self.height, : self.width]),
+                cv2.add(self.static_y, dy[: self.height, : self.width]))
 
 
 def relative_poses(world_from_cam_ref: np.ndarray, world_from_cam: np.ndarray) -> np.ndarray:

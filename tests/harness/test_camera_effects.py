@@ -153,3 +153,11 @@ def test_exposure_split_fills_exposure_before_gain():
     state = ae.split(0.04)
     assert state.exposure_s == 0.01 and state.analog_gain == pytest.approx(4.0)
     assert ae.split(10.0).analog_gain == 8.0
+
+
+def test_mosaic_remap_equals_remapping_rgb_then_mosaicking():
+    rgb = _texture(120, 160, seed=3)
+    yy, xx = np.mgrid[0:100, 0:140].astype(np.float32)
+    map_x, map_y = xx * 1.07 + 3.3 + 0.01 * yy, yy * 0.97 + 5.1
+    full = fx.bayer_mosaic(cv2.remap(rgb, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE))
+    assert np.array_equal(fx.remap_mosaic(cv2.split(rgb), fx.lattice_maps(map_x, map_y), (100, 140)), full)

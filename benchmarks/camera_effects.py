@@ -1,0 +1,148 @@
+"""Cost of each camera effect per frame at the mode's resolution (2028x1520 by default), printed as JSON.
+
+Each configuration turns on one effect over the ideal camera (plus the default set, and the default
+set without reprojection, i.e. with multi-render), captures frames of a synthetic textured scene
+moving like a nadir camera at 25 m/s, 120 m AGL, and reports the median wall time of
+CameraModel.capture minus the time spent in render_at (the renderer's cost is not the camera's).
+
+    .venv/bin/python benchmarks/camera_effects.py --json [--scale 1.0] [--frames 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from harness.camera import CameraModel, CameraSection  # noqa: E402
+
+IDEAL = {"distortion": {"enabled": False}, "rolling_shutter": {"enabled": False}, "motion_blur": {"enabled": False},
+         "exposure": {"auto": False}, "noise": {"enabled": False}, "vignetting": {"enabled": False}}
+
+CONFIGS = {
+    "ideal": {},
+    "distortion": {"distortion": {"enabled": True}},
+    "rolling_shutter": {"rolling_shutter": {"enabled": True}},
+    "motion_blur_2ms": {"motion_blur": {"enabled": True}, "exposure": {"exposure_s": 0.002}},
+    "motion_blur_8ms": {"motion_blur": {"enabled": True}, "exposure": {"exposure_s": 0.008}},
+    "noise_bayer": {"noise": {"enabled": True}},
+    "noise_rgb_no_bayer": {"noise": {"enabled": True, "bayer": False}},
+    "noise_fresh_draws": {"noise": {"enabled": True, "sampling": "fresh"}},
+    "vignetting": {"vignetting": {"enabled": True}},
+    "auto_exposure": {"exposure": {"auto": True}},
+    "jpeg_q90": {"compression": {"codec": "jpeg", "quality": 90}},
+    "h264_like_q85": {"compression": {"codec": "h264_like", "quality": 85}},
+}
+SPEED_MPS, AGL_M = 25.0, 120.0
+
+
+def _merge(base: dict, top: dict) -> dict:
+    out = {k: dict(v) for k, v in base.items()}
+    for key, value in top.items():
+        out[key] = {**out.get(key, {}), **value}
+    return out
+
+
+def _scene(camera: CameraModel):
+    """A render_at that pans a 1.5x canvas-size texture like ground seen from AGL_M at SPEED_MPS."""
+    w, h, fx, *_ = camera.render_canvas()
+    rng = np.random.default_rng(0)
+    base = (rng.random((h // 8 + 1, (3 * w) // 16 + 1, 3)) * 255).astype(np.uint8)
+    texture = cv2.resize(base, ((3 * w) // 2, h), interpolation=cv2.INTER_CUBIC)
+    texture = cv2.addWeighted(texture, 0.7, (rng.random(texture.shape) * 255).astype(np.uint8), 0.3, 0)
+    px_per_s = SPEED_MPS * fx / AGL_M
+    spent = {"s": 0.0, "calls": 0}
+
+    def render_at(t):
+        t0 = time.perf_counter()
+        x = int(round(t * px_per_s)) % (w // 2)
+        rgb = np.ascontiguousarray(texture[:, x:x + w])
+        depth = np.full((h, w), AGL_M, np.float32)
+        spent["s"] += time.perf_counter() - t0
+        spent["calls"] += 1
+        return rgb, depth
+
+    def rgb_only(t):
+        return render_at(t)[0]
+
+    def poses(ts):
+        ts = np.atleast_1d(ts)
+        out = np.tile(np.eye(4), (len(ts), 1, 1))
+        out[:, 0, 3] = -ts * SPEED_MPS   # the texture moves to +x in the image: the camera moves to -x
+        return out
+
+    return render_at, rgb_only, poses, spent
+
+
+def bench(name: str, effects: dict, scale: float, frames: int, with_depth: bool = True) -> dict:
+    section = CameraSection.model_validate({"render_scale": scale, "effects": effects})
+    t0 = time.perf_counter()
+    camera = CameraModel(section, seed=0)
+    w, h, *_ = camera.render_canvas()
+    render_at, rgb_only, poses, spent = _scene(camera)
+    times, cpu, samples = [], [], []
+    for i in range(frames + 2):
+        spent["s"] = 0.0
+        spent["calls"] = 0
+        t, c = time.perf_counter(), time.process_time()
+        if with_depth:
+            camera.capture(i, i / 30.0, render_at, poses)
+        else:
+            camera.capture(i, i / 30.0, rgb_only)
+        elapsed = time.perf_counter() - t - spent["s"]
+        cpu_s = time.process_time() - c - spent["s"]
+        if i == 0:
+            setup_ms = (time.perf_counter() - t0 - spent["s"]) * 1e3
+        if i >= 2:
+            times.append(elapsed * 1e3)
+            cpu.append(cpu_s * 1e3)
+            samples.append(camera.last_capture["time_samples"])
+    return {"name": name, "ms_min": round(min(times), 2), "ms_median": round(statistics.median(times), 2),
+            "cpu_ms_median": round(statistics.median(cpu), 2), "renders_per_frame": spent["calls"],
+            "time_samples": int(statistics.median(samples)), "first_frame_setup_ms": round(setup_ms, 1),
+            "canvas": [w, h], "image": [camera.width_px, camera.height_px]}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print JSON (the default output is a table)")
+    parser.add_argument("--scale", type=float, default=1.0, help="render_scale (1.0: 2028x1520)")
+    parser.add_argument("--frames", type=int, default=8, help="timed frames per configuration")
+    args = parser.parse_args(argv)
+    results = []
+    for name, overlay in CONFIGS.items():
+        results.append(bench(name, _merge(IDEAL, overlay), args.scale, args.frames))
+    results.append(bench("default_effects_reproject", {}, args.scale, args.frames))
+    results.append(bench("default_effects_multi_render_3", {}, args.scale, args.frames, with_depth=False))
+    baseline = results[0]["ms_min"]
+    for r in results:
+        r["ms_over_ideal"] = round(r["ms_min"] - baseline, 2)
+    out = {"benchmark": "camera_effects", "mode": "2028x1520", "render_scale": args.scale,
+           "frames": args.frames, "scene": f"synthetic texture, {SPEED_MPS} m/s at {AGL_M} m AGL",
+           "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "opencv": cv2.__version__,
+                       "numpy": np.__version__, "load_avg_1min": round(os.getloadavg()[0], 2)},
+           "note": ("wall ms exclude render_at (min and median over the frames; the min is the cost on an "
+                    "unloaded machine, the median includes other processes' load); cpu_ms counts every thread; "
+                    "multi-render also multiplies the renderer's own cost by renders_per_frame"),
+           "results": results}
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{'configuration':34s} {'min ms':>8s} {'median':>8s} {'cpu ms':>8s} {'renders':>8s} {'samples':>8s}")
+        for r in results:
+            print(f"{r['name']:34s} {r['ms_min']:8.1f} {r['ms_median']:8.1f} {r['cpu_ms_median']:8.1f} "
+                  f"{r['renders_per_frame']:8d} {r['time_samples']:8d}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
