@@ -130,11 +130,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
 
             bar = tqdm(total=n_frames, unit="frame", desc=scenario.name, dynamic_ncols=True, leave=True)
         last_reset = 0
-        for sim in source.frames(0, n_frames):
-            clock.set(sim.frame.t_s)
-            step = host.step(sim.frame, sim.sensors)
-            if step.sent:
-                sink.wait_for(step.messages_sent, SINK_WAIT_S)
+        for sim, step in lockstep_steps(source.frames(0, n_frames), host, sink, clock):
             est = step.estimate
             state = est.state.value if est is not None else "NO_OUTPUT"
             states[state] += 1
@@ -205,6 +201,17 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
     report_mod.write_report(out, report)
     append_github_summary(gate, title=f"vo-harness: {scenario.name}")
     return RunResult(0 if passed else 1, out, report)
+
+
+def lockstep_steps(frames, host, sink: MavlinkSink, clock: LockstepClock):
+    """Lockstep delivery: for each SimFrame, mission time is its stamp while the navigator works; the
+    next frame waits until the sink has seen this one's messages. Yields (SimFrame, StepResult)."""
+    for sim in frames:
+        clock.set(sim.frame.t_s)
+        step = host.step(sim.frame, sim.sensors)
+        if step.sent:
+            sink.wait_for(step.messages_sent, SINK_WAIT_S)
+        yield sim, step
 
 
 def _score(gt: StampedPoses, est: StampedPoses, options):
