@@ -85,8 +85,9 @@ class Estimate:
     t_s: the frame's timestamp (exposure middle), mission seconds.
     odom_from_cam: (4, 4) camera (RDF) pose in the navigator's own odometry frame, metres,
     or None when it has no pose (not initialised, lost).
-    position_cov_m2: (3, 3) covariance of the camera position in the odometry frame, or None.
-    rotation_cov_rad2: (3, 3) covariance of the attitude (roll, pitch, yaw), or None.
+    position_cov_m2: (3, 3) covariance of the camera position in the odometry frame, m^2, or None.
+    rotation_cov_rad2: (3, 3) covariance of the camera attitude as a small rotation error
+    (left perturbation, R_true = exp([e]x) R_est) about the odometry frame's axes, rad^2, or None.
     reset_counter: incremented each time the navigator re-initialises (its odometry frame jumps).
     num_tracked: features used for this pose. keypoints_px: (K, 2) their pixels, for the recording.
     """
