@@ -24,17 +24,7 @@ import yaml
 from harness.geometry import se3_inverse
 from harness.sensors import ImuSection
 from nav_under_test.interface import CameraCalibration
-
-
-@dataclass(frozen=True)
-class OrbSettings:
-    """ORB extractor settings; defaults are the paper's (2000 features, scale 1.15, 8 levels, FAST 15/7)."""
-
-    n_features: int = 2000
-    scale_factor: float = 1.15
-    n_levels: int = 8
-    ini_th_fast: int = 15
-    min_th_fast: int = 7
+from nav_under_test.orb_features import OrbSettings  # the paper's 2000 / 1.15 / 8 / FAST 15,7, shared with the VO
 
 
 def _num(value: float) -> str:

@@ -224,6 +224,13 @@ def turn_radius_m(speed_mps: float, *, radius_m: float | None = None, turn_rate_
 # ------------------------------------------------------------------------------------- primitives
 
 
+def _exactly_one(model, what: str, a: str, b: str):
+    """``model`` when exactly one of its fields ``a`` and ``b`` is set; ValueError otherwise."""
+    if (getattr(model, a) is None) == (getattr(model, b) is None):
+        raise ValueError(f"{what} needs exactly one of {a} and {b}")
+    return model
+
+
 class _Primitive(BaseModel):
     model_config = _FROZEN
     name: str | None = None
@@ -268,9 +275,7 @@ class Straight(_Primitive):
 
     @model_validator(mode="after")
     def _extent(self):
-        if (self.length_m is None) == (self.duration_s is None):
-            raise ValueError("a straight leg needs exactly one of length_m and duration_s")
-        return self
+        return _exactly_one(self, "a straight leg", "length_m", "duration_s")
 
     def segments(self, state, limits, index):
         return [straight_segment(self.label(index), state, limits, length_m=self.length_m,
@@ -431,9 +436,7 @@ class SteppedDescent(_Primitive):
 
     @model_validator(mode="after")
     def _extent(self):
-        if (self.leg_length_m is None) == (self.leg_duration_s is None):
-            raise ValueError("a stepped descent needs exactly one of leg_length_m and leg_duration_s")
-        return self
+        return _exactly_one(self, "a stepped descent", "leg_length_m", "leg_duration_s")
 
     def segments(self, state, limits, index):
         name = self.label(index)
