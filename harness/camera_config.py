@@ -148,7 +148,8 @@ class ExposureEffect(BaseModel):
     surface: the scene's illumination at the lens's aperture (default 1e7: bright overcast at F1.2).
     auto: the AE meters each frame's mean linear signal and moves exposure x gain towards target_mean
     (of full scale) with a first-order lag of time constant lag_s; it fills exposure up to
-    max_exposure_s first, then analog gain up to max_analog_gain. The first frame starts converged.
+    max_exposure_s (and never beyond the frame period) first, then analog gain up to max_analog_gain.
+    The first frame starts converged.
     exposure_s / analog_gain: the fixed setting when auto is off (and the start value otherwise).
     """
 
@@ -241,8 +242,15 @@ class SamplingSection(BaseModel):
 
     model_config = _FROZEN
     method: Literal["auto", "reproject", "multi_render"] = "auto"
-    renders: int = Field(default=3, ge=1, le=32)
+    renders: int = Field(default=3, ge=1, le=33)
     grid_px: int = Field(default=8, ge=1, le=64)
+
+    @field_validator("renders")
+    @classmethod
+    def _odd(cls, value: int) -> int:
+        if value % 2 == 0:
+            raise ValueError(f"renders must be odd (one of them at the frame time), got {value}")
+        return value
 
 
 _IDEAL_EFFECTS = {
@@ -332,9 +340,9 @@ class CameraSection(BaseModel):
         if self.fps > mode.max_fps + 1e-9:
             raise ValueError(f"fps {self.fps:g} exceeds the {self.mode} mode's maximum {mode.max_fps:g}")
         period = 1.0 / self.fps
-        exposure = self.effects.exposure
-        if exposure.max_exposure_s > period or exposure.exposure_s > period:
-            raise ValueError(f"exposure longer than the frame period {period:.4f} s at {self.fps:g} fps")
+        if self.effects.exposure.exposure_s > period:
+            raise ValueError(f"exposure_s {self.effects.exposure.exposure_s:g} is longer than the frame period "
+                             f"{period:.4f} s at {self.fps:g} fps")
         d = self.effects.distortion
         if self.calibration is not None and self.calibration.distortion_model is not None and (
                 {"model", "coefficients"} & d.model_fields_set):

@@ -261,12 +261,14 @@ class ExposureState:
 class AutoExposure:
     """First-order auto-exposure: after each frame, log(exposure x gain) moves a fraction
     alpha = 1 - exp(-frame_period / lag_s) of the way to the value that would have put that frame's
-    mean at target_mean. Exposure fills up to max_exposure_s before gain rises above 1.
+    mean at target_mean. Exposure fills up to max_exposure_s (capped at the frame period) before gain
+    rises above 1.
     With auto off, every frame gets the fixed exposure_s and analog_gain."""
 
     def __init__(self, config: ExposureEffect, frame_period_s: float) -> None:
         self.config = config
         self.alpha = 1.0 if config.lag_s <= 0 else 1.0 - math.exp(-frame_period_s / config.lag_s)
+        self.max_exposure_s = min(config.max_exposure_s, frame_period_s)
         self.state = ExposureState(config.exposure_s, config.analog_gain)
 
     def reset(self) -> None:
@@ -275,8 +277,8 @@ class AutoExposure:
     def split(self, product: float) -> ExposureState:
         """exposure x gain -> the exposure and gain AE uses for it, within the limits."""
         c = self.config
-        product = min(max(product, c.min_exposure_s), c.max_exposure_s * c.max_analog_gain)
-        exposure = min(product, c.max_exposure_s)
+        product = min(max(product, c.min_exposure_s), self.max_exposure_s * c.max_analog_gain)
+        exposure = min(product, self.max_exposure_s)
         return ExposureState(exposure, max(1.0, product / exposure))
 
     def converge(self, mean_at_current: float) -> None:

@@ -136,10 +136,11 @@ def parse_resolution(mode: str) -> tuple[int, int]:
 def mode_for(mode: str) -> tuple[SensorMode, list[str]]:
     """The sensor mode named ``mode`` (``"WxH"``), and warnings.
 
-    A resolution the IMX477 has no mode for is answered with the full array (cropped to the requested
-    aspect ratio, centred) scaled in software to that size, flagged ``registered=False``, with a
-    warning that says so (and names the sensor the resolution belongs to, when known). Its line time is
-    the full-array mode's scaled to the new row count, so the readout time stays that of the full array.
+    A resolution the IMX477 has no mode for is answered with the full array scaled in software to that
+    size (its full width when the aspect ratio is within 1 % of the sensor's or wider, cropping rows;
+    otherwise its full height, cropping columns), flagged ``registered=False``, with a warning that says
+    so (and names the sensor the resolution belongs to, when known). Its line time is the full-array
+    mode's scaled to the new row count, so the readout time stays that of the full array.
     """
     if mode in IMX477_MODES:
         return IMX477_MODES[mode], []

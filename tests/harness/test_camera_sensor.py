@@ -121,3 +121,12 @@ def test_mounts():
     assert np.allclose(explicit, nadir)
     with pytest.raises(ValidationError, match="rigid transform"):
         CameraSection.model_validate({"mount": {"body_from_cam": (2 * nadir).tolist()}})
+
+
+def test_fast_modes_cap_auto_exposure_at_the_frame_period():
+    section = CameraSection(mode="1332x990", fps=120)           # 8.3 ms period < the 10 ms default cap
+    assert CameraModel(section).auto_exposure.max_exposure_s == pytest.approx(1 / 120)
+    with pytest.raises(ValidationError, match="longer than the frame period"):
+        CameraSection.model_validate({"mode": "1332x990", "fps": 120, "effects": {"exposure": {"exposure_s": 0.01}}})
+    with pytest.raises(ValidationError, match="renders must be odd"):
+        CameraSection.model_validate({"effects": {"sampling": {"renders": 4}}})
