@@ -406,7 +406,8 @@ class CameraModel:
             return self._static(rgb, linear, bayer), 1
         acc = None
         for k, offset in enumerate(offsets):
-            canvas = rgb if offset == 0.0 else self._split_render(render_at(t_s + float(offset)))[0]
+            middle = k == count // 2   # the odd count's middle render is the frame's own, already made
+            canvas = rgb if middle else self._split_render(render_at(t_s + float(offset)))[0]
             acc = self._add(acc, self._static(canvas, linear, bayer), weights[:, k])
         return self._finish(acc, linear), count
 

@@ -33,7 +33,10 @@ def render_offsets_s(count: int, readout_s: float, exposure_s: float) -> np.ndar
     if count <= 1:
         return np.zeros(1)
     half = 0.5 * (readout_s + exposure_s)
-    return np.linspace(-half, half, count)
+    out = np.linspace(-half, half, count)
+    if count % 2:
+        out[count // 2] = 0.0
+    return out
 
 
 def _hat_antiderivative(tau: np.ndarray, knots: np.ndarray, k: int) -> np.ndarray:
