@@ -19,6 +19,13 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from terrains import noise
+
+
+#: permutations of four phases that start with 0 or 1 and end with 2 or 3: chained, no phase repeats
+_PHASE_PERMS = ((0, 1, 2, 3), (0, 1, 3, 2), (0, 2, 1, 3), (0, 3, 1, 2), (1, 0, 2, 3), (1, 0, 3, 2),
+                (1, 2, 0, 3), (1, 3, 0, 2))
+
 
 class NoParams(BaseModel):
     """Parameters of a kind that takes none."""
@@ -216,10 +223,18 @@ class Terrain(abc.ABC):
     # ---------------------------------------------------------------- generic machinery
 
     def phase_at(self, t_s: float) -> int:
-        """Which of the n_phases colour images is shown at mission time t_s (0 for static kinds)."""
+        """Which of the n_phases colour images is shown at mission time t_s (0 for static kinds).
+
+        Frame n (n = floor(t * phase_rate_hz)) shows a phase of a seeded, non-periodic sequence in
+        which consecutive frames always differ (four phases: blocks of four frames, each a permutation
+        that starts with 0 or 1 and ends with 2 or 3)."""
         if self.n_phases <= 1:
             return 0
-        return int(math.floor(t_s * self.phase_rate_hz + 1e-6)) % self.n_phases
+        n = int(math.floor(t_s * self.phase_rate_hz + 1e-6))
+        if self.n_phases != 4:
+            return n % self.n_phases
+        perm = _PHASE_PERMS[int(noise.hash_u32(self.seed, 0x5EA, n // 4)) % len(_PHASE_PERMS)]
+        return perm[n % 4]
 
     def tile_spacing_m(self, level: int) -> float:
         """Texel spacing of a tile at ``level``, metres."""

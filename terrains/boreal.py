@@ -38,6 +38,8 @@ class BorealParams(BaseModel):
     sun_azimuth_deg: float = Field(200.0, ge=-360.0, le=360.0, description="compass bearing of the sun")
     sun_elevation_deg: float = Field(35.0, ge=3.0, le=90.0, description="sun elevation above the horizon")
     ambient: float = Field(0.35, ge=0.0, le=1.0, description="share of diffuse sky light (shadow brightness)")
+    dry_origin_radius_m: float = Field(500.0, ge=0.0, le=1e5, description="no lake or bog within this distance "
+                                       "of the world origin (the launch site is on dry land)")
 
 
 # colours (display sRGB in [0, 1])
@@ -96,6 +98,7 @@ class BorealTerrain(Terrain):
         self.q_forest = float(np.quantile(raw["forest"], 1.0 - p.forest_cover)) if p.forest_cover < 1 else -9.0
         self.q_conifer = float(np.quantile(raw["type"], p.conifer_share))
         self.lake_level_m = self._ground_from_land(np.float32(self.q_lake))
+        self._dry_level = max(self.q_lake, self.q_bog) + 0.3
 
     # ---------------------------------------------------------------- fields (pointwise)
 
@@ -109,13 +112,25 @@ class BorealTerrain(Terrain):
     def _raw(self, fbm, x, y, spacing):
         """The landscape's random fields with one fBm function (grid or points; identical bits)."""
         s = self.seed
+        land = fbm(x, y, *self._LAND, spacing, s, S_LAND)
         return {
-            "land": fbm(x, y, *self._LAND, spacing, s, S_LAND),
+            "land": self._dry_origin(land, x, y, fbm is noise.fbm_grid),
             "wet": fbm(x, y, *self._WET, spacing, s, S_WET),
             "forest": fbm(x, y, *self._FOREST, spacing, s, S_FOREST),
             "type": fbm(x, y, *self._TYPE, spacing, s, S_TYPE),
             "age": fbm(x, y, *self._AGE, spacing, s, S_AGE),
         }
+
+    def _dry_origin(self, land, x, y, grid: bool):
+        """Lift the land field above lake and bog level near the world origin (smoothly, C1)."""
+        r = self.params.dry_origin_radius_m
+        level = getattr(self, "_dry_level", None)
+        if r <= 0 or level is None:
+            return land
+        if grid:
+            x, y = x[None, :], y[:, None]
+        t = noise.smoothstep(np.clip(2.0 - 2.0 * (x * x + y * y) / (r * r), 0.0, 1.0).astype(np.float32))
+        return land + np.maximum(np.float32(level) - land, np.float32(0.0)) * t  # full lift inside 0.7 r
 
     def _raw_points(self, x, y):
         return self._raw(noise.fbm_points, np.asarray(x, np.float64), np.asarray(y, np.float64), 1.0)
@@ -149,8 +164,8 @@ class BorealTerrain(Terrain):
     def height_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """Bare ground (lake surface over lakes), metres; x_m, y_m broadcastable ENU arrays."""
         x, y = np.broadcast_arrays(np.asarray(x_m, np.float64), np.asarray(y_m, np.float64))
-        land = noise.fbm_points(x, y, *self._LAND, 1.0, self.seed, S_LAND)
-        micro = noise.fbm_points(x, y, *self._MICRO, 1.0, self.seed, S_MICRO)
+        land = self._dry_origin(noise.fbm_points(x, y, *self._LAND, 0.1, self.seed, S_LAND), x, y, False)
+        micro = noise.fbm_points(x, y, *self._MICRO, 0.1, self.seed, S_MICRO)
         g = self._ground_from_land(land) + np.float32(0.35) * micro
         return np.where(land < self.q_lake, self.lake_level_m, np.maximum(g, self.lake_level_m)).astype(np.float64)
 

@@ -100,18 +100,29 @@ def _near(grid: SampleGrid, x_m: np.ndarray, y_m: np.ndarray, reach_m) -> np.nda
     return np.nonzero((dx < reach_m) & (dy < reach_m))[0]
 
 
-def splat_crowns(grid: SampleGrid, trees: Trees) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def splat_crowns(grid: SampleGrid, trees: Trees, local: bool = False):
     """Crowns on a grid -> (height above ground (ny, nx) float32, owner tree (ny, nx) int32 or -1,
-    radial position d/r within the owner's crown (ny, nx) float32). Overlaps keep the higher crown."""
+    radial position d/r within the owner's crown (ny, nx) float32). Overlaps keep the higher crown.
+
+    With ``local``, also the owner-relative sample offset (rows, cols) (ny, nx) int32 each: the
+    sample's index minus the index nearest the crown centre (the same in every tile), for patterns
+    that repeat from crown to crown."""
     ny, nx = grid.shape
     top = np.zeros(ny * nx, dtype=np.float32)
     owner = np.full(ny * nx, -1, dtype=np.int32)
     radial = np.ones(ny * nx, dtype=np.float32)
+    loc_r = np.zeros(ny * nx, dtype=np.int32)
+    loc_c = np.zeros(ny * nx, dtype=np.int32)
+
+    def result():
+        out = (top.reshape(ny, nx), owner.reshape(ny, nx), radial.reshape(ny, nx))
+        return out + (loc_r.reshape(ny, nx), loc_c.reshape(ny, nx)) if local else out
+
     if len(trees) == 0:
-        return top.reshape(ny, nx), owner.reshape(ny, nx), radial.reshape(ny, nx)
+        return result()
     keep = _near(grid, trees.x_m, trees.y_m, trees.radius_m)
     if len(keep) == 0:
-        return top.reshape(ny, nx), owner.reshape(ny, nx), radial.reshape(ny, nx)
+        return result()
     near = trees.select(keep)
     half = int(math.ceil(float(near.radius_m.max()) / grid.spacing_m)) + 1
     cols, rows = _stamp_axes(grid, near.x_m, near.y_m, half)
@@ -130,7 +141,11 @@ def splat_crowns(grid: SampleGrid, trees: Trees) -> tuple[np.ndarray, np.ndarray
     win = z >= top[idx]
     owner[idx[win]] = tid[win]
     radial[idx[win]] = t[win]
-    return top.reshape(ny, nx), owner.reshape(ny, nx), radial.reshape(ny, nx)
+    if local:
+        offs = np.arange(-half, half + 1, dtype=np.int32)
+        loc_r[idx[win]] = np.broadcast_to(offs[None, :, None], inside.shape)[inside][win]
+        loc_c[idx[win]] = np.broadcast_to(offs[None, None, :], inside.shape)[inside][win]
+    return result()
 
 
 def splat_tree_shadows(grid: SampleGrid, trees: Trees, sun: np.ndarray, above_ground: np.ndarray,

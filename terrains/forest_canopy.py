@@ -30,24 +30,28 @@ class ForestCanopyParams(BaseModel):
     crown_radius_m: float = Field(3.2, ge=0.5, le=15.0, description="mean crown radius")
     canopy_height_m: float = Field(24.0, gt=0.0, le=80.0, description="mean height of the canopy top")
     relief_m: float = Field(25.0, ge=0.0, le=500.0, description="amplitude of the ground under the canopy")
-    haze: float = Field(0.25, ge=0.0, le=0.9, description="aerial-perspective veil (lowers contrast)")
+    haze: float = Field(0.35, ge=0.0, le=0.9, description="aerial-perspective veil (lowers contrast)")
     sun_azimuth_deg: float = Field(160.0, ge=-360.0, le=360.0)
     sun_elevation_deg: float = Field(58.0, ge=3.0, le=90.0)
-    ambient: float = Field(0.5, ge=0.0, le=1.0, description="share of diffuse light")
+    ambient: float = Field(0.62, ge=0.0, le=1.0, description="share of diffuse light (overcast, humid air)")
+    wind_mps: float = Field(2.5, ge=0.0, le=25.0, description="wind: leaves flutter, so fine crown texture "
+                            "changes between frames (0 = still air)")
 
 
 CROWN = rgb(0.24, 0.34, 0.16)
 CROWN_ALT = (rgb(0.30, 0.38, 0.17), rgb(0.20, 0.30, 0.16), rgb(0.28, 0.33, 0.20))
-UNDERSTORY = rgb(0.10, 0.14, 0.08)
+UNDERSTORY = rgb(0.15, 0.22, 0.11)
 HAZE = rgb(0.55, 0.60, 0.62)
 
-S_LAND, S_TREES, S_BUMP, S_DETAIL, S_GRAIN, S_TINT = range(1, 7)
+S_LAND, S_TREES, S_BUMP, S_DETAIL, S_GRAIN, S_TINT, S_FLUTTER = range(1, 8)
 
 
 class ForestCanopyTerrain(Terrain):
     """Closed forest canopy on rolling ground; see the module docstring. Params: ForestCanopyParams."""
 
     Params = ForestCanopyParams
+    dynamic = True
+    n_phases = 4
     _LAND = noise.octaves(25.0, 1600.0, gain=0.55)
 
     def __init__(self, params: ForestCanopyParams | None = None, *, seed: int = 0, texel_m: float = 0.05) -> None:
@@ -58,33 +62,55 @@ class ForestCanopyTerrain(Terrain):
         self.relief_slack_m = 1.0 + 0.1 * p.relief_m
         self.sun = sun_vector(p.sun_azimuth_deg, p.sun_elevation_deg)
         self.detail_max_m = p.crown_radius_m / 5.0
+        self.n_variants = 1 + int(round(24 * (1.0 - p.homogeneity)))
+        self.bump_scale = 0.7
+        self._template_cache: dict = {}
 
     def height_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         x, y = np.broadcast_arrays(np.asarray(x_m, np.float64), np.asarray(y_m, np.float64))
         land = noise.fbm_points(x, y, *self._LAND, 1.0, self.seed, S_LAND)
         return (np.float32(self.params.relief_m * 2.0) * land).astype(np.float64)
 
-    def _trees(self, bounds) -> Trees:
+    def _trees(self, bounds) -> tuple[Trees, np.ndarray]:
+        """Crowns near the bounds and their look-alike variant ids (n,) int64.
+
+        Crowns of one variant share size, height, colour and leaf-cluster pattern: the canopy repeats
+        itself, the more so the higher ``homogeneity`` (1 + 24 (1 - homogeneity) variants)."""
         p = self.params
         var = 1.0 - p.homogeneity
         cx, cy = features.cells_over(features.caster_bounds(bounds, self.sun, self.max_object_height_m),
                                      self.cell_m, p.crown_radius_m * 2.0)
-        u = features.cell_uniforms(cx, cy, self.seed, S_TREES, 6).astype(np.float64)
-        jitter = 0.25 + 0.5 * var
+        u = features.cell_uniforms(cx, cy, self.seed, S_TREES, 5).astype(np.float64)
+        jitter = 0.6 * var  # homogeneous stands: crowns on a regular lattice
         x = (cx + 0.5 + jitter * (u[0] - 0.5)) * self.cell_m
         y = (cy + 0.5 + jitter * (u[1] - 0.5)) * self.cell_m
         present = u[2] < p.density
-        size = 1.0 + var * 0.8 * (u[3] - 0.5) * 2.0
-        radius = (p.crown_radius_m * (0.9 + 0.2 * u[4]) * size).astype(np.float32)
-        height = (p.canopy_height_m * (1.0 + var * 0.5 * (u[5] - 0.5) * 2.0 + 0.04 * (u[4] - 0.5))).astype(np.float32)
+        variant = np.minimum((u[3] * self.n_variants).astype(np.int64), self.n_variants - 1)
+        vu = [noise.uniform(self.seed, S_TINT, variant, k).astype(np.float64) for k in range(3)]
+        size = 1.0 + var * 0.8 * (vu[0] - 0.5) * 2.0 + 0.03 * (u[4] - 0.5)
+        radius = (p.crown_radius_m * size).astype(np.float32)
+        height = (p.canopy_height_m * (1.0 + var * 0.5 * (vu[1] - 0.5) * 2.0 + 0.03 * (u[4] - 0.5))).astype(np.float32)
         n = len(x)
-        tint_idx = np.minimum((u[3] * 3).astype(np.int64), 2)
-        alt = np.stack(CROWN_ALT)[tint_idx]
+        alt = np.stack(CROWN_ALT)[np.minimum((vu[2] * 3).astype(np.int64), 2)]
         colour = CROWN + (alt - CROWN) * np.float32(var)
-        colour = colour * (np.float32(1.0) + np.float32(0.06 + 0.2 * var) * (u[5] - 0.5).astype(np.float32))[:, None]
+        colour = colour * (np.float32(1.0) + np.float32(0.06 + 0.2 * var) * (vu[1] - 0.5).astype(np.float32))[:, None]
         trees = Trees(x, y, radius, height, np.full(n, 0.3, np.float32), np.full(n, 0.15, np.float32),
                       colour.astype(np.float32))
-        return trees.select(present)
+        return trees.select(present), variant[present]
+
+    def _templates(self, spacing_m: float) -> tuple[np.ndarray, int]:
+        """Leaf-cluster height patterns, one per variant, on the crown-local sample lattice ->
+        ((V, 2H+1, 2H+1) float32 in about [-1, 1], H)."""
+        key = round(spacing_m, 12)
+        got = self._template_cache.get(key)
+        if got is None:
+            half = int(np.ceil(self.params.crown_radius_m * 1.4 / spacing_m)) + 2
+            axis = np.arange(-half, half + 1) * spacing_m
+            lams, amps = noise.octaves(0.4, 1.6, 0.8)
+            got = (np.stack([noise.fbm_grid(axis + 1000.0 * v, -axis, lams, amps, spacing_m, self.seed, S_BUMP)
+                             for v in range(self.n_variants)]), half)
+            self._template_cache[key] = got
+        return got
 
     def sample(self, grid: SampleGrid) -> Sample:
         p = self.params
@@ -100,12 +126,16 @@ class ForestCanopyTerrain(Terrain):
         grain = noise.grain_grid(grid.gx, grid.gy, self.seed, S_GRAIN + 16 * grid.step)
         if s <= self.detail_max_m:
             x0, y0, x1, y1 = fine.bounds_m()
-            trees = self._trees((x0, y0, x1, y1))
-            crown, owner, radial = features.splat_crowns(fine, trees)
+            trees, variant = self._trees((x0, y0, x1, y1))
+            crown, owner, radial, loc_r, loc_c = features.splat_crowns(fine, trees, local=True)
             on_tree = owner >= 0
-            # lumpy crowns: leaf clusters (0.4-1.6 m) as height bumps, shaded by the sun
-            bumps = noise.fbm_grid(fine.x_m, fine.y_m, *noise.octaves(0.4, 1.6, 0.8), s, self.seed, S_BUMP)
-            relief = ground + crown + np.where(on_tree, np.float32(0.35 * p.crown_radius_m) * bumps
+            # lumpy crowns: leaf clusters (0.4-1.6 m) as height bumps, shaded by the sun, the same
+            # pattern on every crown of a variant
+            templates, half = self._templates(s)
+            own = np.maximum(owner, 0)
+            bumps = templates[variant[own] if len(trees) else 0, np.clip(loc_r + half, 0, 2 * half),
+                              np.clip(loc_c + half, 0, 2 * half)]
+            relief = ground + crown + np.where(on_tree, np.float32(self.bump_scale * p.crown_radius_m) * bumps
                                                + np.float32(0.15) * detail, np.float32(0.0))
             dzdx, dzdy = gradients(relief, s)
             shade = lambert(dzdx, dzdy, self.sun, p.ambient)
@@ -121,7 +151,14 @@ class ForestCanopyTerrain(Terrain):
             shade = lambert(dzdx, dzdy, self.sun, p.ambient) * np.float32(0.85)
             albedo = np.broadcast_to(mix(UNDERSTORY, CROWN, cover_mean), shade.shape + (3,)).copy()
         shade = shade * (np.float32(1.0) + np.float32(0.08) * detail[inner] + np.float32(0.04) * grain)
-        colour = albedo * shade[..., None]
-        colour = mix(colour, HAZE, np.full(shade.shape, p.haze, np.float32))
+        # leaf flutter: in the wind the sunlit leaf clusters change from one moment to the next
+        amp = np.float32(0.09 * min(p.wind_mps / 3.0, 2.5))
+        haze = np.full(shade.shape, p.haze, np.float32)
+        phases = []
+        for k in range(self.n_phases):
+            flutter = noise.fbm_grid(grid.x_m, grid.y_m, *noise.octaves(0.15, 0.6, 0.8), s, self.seed,
+                                     S_FLUTTER * 16 + k) if amp > 0 else np.float32(0.0)
+            colour = albedo * (shade * (np.float32(1.0) + amp * flutter))[..., None]
+            phases.append(mix(colour, HAZE, haze))
         surface = (ground + canopy_h)[inner]
-        return Sample(np.ascontiguousarray(surface, dtype=np.float32), to_uint8(colour)[None])
+        return Sample(np.ascontiguousarray(surface, dtype=np.float32), to_uint8(np.stack(phases)))

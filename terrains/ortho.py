@@ -84,3 +84,39 @@ def write_ortho(terrain: Terrain, bbox_m, gsd_m: float, path: str | os.PathLike,
             "bbox_m": [float(v) for v in bbox_m], "t_s": t_s, **(metadata or {})}
     out = write_geotiff(path, blocks(), (shape[0], shape[1], 3), np.uint8, georef, meta, tile_px=BLOCK_PX)
     return out, georef, shape
+
+
+#: a PNG orthophoto is assembled in memory; beyond this many pixels use GeoTIFF
+PNG_MAX_PIXELS = 64_000_000
+
+
+def write_ortho_png(terrain: Terrain, bbox_m, gsd_m: float, path: str | os.PathLike, t_s: float = 0.0,
+                    metadata: dict | None = None) -> tuple[Path, GeoRef, tuple[int, int]]:
+    """A PNG orthophoto with an ESRI world file (.pgw, pixel-centre convention) and a JSON sidecar.
+
+    For small areas and tools that do not read GeoTIFF; the image is built in memory."""
+    import json
+    import tempfile
+
+    from PIL import Image
+
+    georef, shape, _, _ = ortho_georef(bbox_m, gsd_m)
+    if shape[0] * shape[1] > PNG_MAX_PIXELS:
+        raise ValueError(f"a {shape[1]} x {shape[0]} px PNG is too large to build in memory; write a .tif")
+    img, georef = ortho_image(terrain, bbox_m, gsd_m, t_s)
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent if str(path.parent) else ".")
+    os.close(fd)
+    try:
+        Image.fromarray(img).save(tmp, format="PNG")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    x_c, y_c = georef.x_left_m + gsd_m / 2, georef.y_top_m - gsd_m / 2  # world files give pixel centres
+    path.with_suffix(".pgw").write_text(f"{gsd_m!r}\n0.0\n0.0\n{-gsd_m!r}\n{x_c!r}\n{y_c!r}\n")
+    side = {"frame": "world ENU, metres", "x_left_m": georef.x_left_m, "y_top_m": georef.y_top_m,
+            "pixel_m": gsd_m, "width_px": shape[1], "height_px": shape[0], "bbox_m": [float(v) for v in bbox_m],
+            "t_s": t_s, **(metadata or {})}
+    path.with_suffix(".json").write_text(json.dumps(side, indent=2, sort_keys=True) + "\n")
+    return path, georef, shape

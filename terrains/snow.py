@@ -117,15 +117,18 @@ class SnowTerrain(Terrain):
         c8 = fine.coarse(8)
         land = noise.fbm_grid(c8.x_m, c8.y_m, *self._LAND, c8.spacing_m, self.seed, S_LAND)
         ground = fine.upsample(c8, (np.float32(p.relief_m * 2.0) * land)[None])[0]
-        # sastrugi: drifts elongated along x (the wind), from 0.5 m to 16 m
+        # sastrugi: drifts elongated along x (the wind), 0.5 m to 16 m across; they change the
+        # brightness by a few per cent only (their shading is applied as such, not through slopes
+        # that a low sun would exaggerate)
         drift = noise.fbm_grid(fine.x_m / 4.0, fine.y_m, *self._DRIFT, s / 4.0, self.seed, S_DRIFT)
-        relief = ground + np.float32(0.6 * p.drift_contrast) * drift
+        relief = ground + np.float32(0.3 * p.drift_contrast) * drift
         x0, y0, x1, y1 = fine.bounds_m()
         trees, birch = self._trees((x0, y0, x1, y1))
         crown, owner, radial = features.splat_crowns(fine, trees)
         on_tree = owner >= 0
-        dzdx, dzdy = gradients(relief + crown, s)
+        dzdx, dzdy = gradients(ground + crown, s)
         shade = lambert(dzdx, dzdy, self.sun, p.ambient)
+        shade *= np.float32(1.0) + np.float32(0.06 * p.drift_contrast) * drift[inner]
         spruces = trees.select(~birch)
         shadow = features.splat_tree_shadows(grid, spruces, self.sun, crown[inner])
         shadow = np.maximum(shadow, np.float32(0.7) * self._trunk_shadows(grid, trees))
@@ -158,11 +161,15 @@ class SnowTerrain(Terrain):
     def _add_glitter(self, grid: SampleGrid, phases: np.ndarray, sunlit: np.ndarray) -> None:
         """Sparkles, a different set per phase, only where the sun reaches; (P, ny, nx, 3) in place.
 
-        A sparkle is one texel of a level-0 tile; coarser tiles average it away (fewer, dimmer)."""
-        prob = np.float32(0.004 * self.params.glitter)
-        level_dim = np.float32(1.0 / (1.0 + 3.0 * max(grid.spacing_m / self.texel_m - 1.0, 0.0)))
+        A sparkle is a 2 x 2 texel cluster of a level-0 tile (about one pixel at the lowest altitude);
+        coarser tiles hold fewer, dimmer ones (their texels average the sparkles away)."""
+        level = max(grid.spacing_m / self.texel_m, 1.0)
+        prob = np.float32(0.012 * self.params.glitter / level)
+        gx, gy = np.floor_divide(grid.gx, 2), np.floor_divide(grid.gy, 2)
         for k in range(len(phases)):
-            u = noise.grain_grid(grid.gx, grid.gy, self.seed, S_GLITTER * 1000 + k) * np.float32(0.5) + np.float32(0.5)
+            u = noise.grain_grid(gx, gy, self.seed, S_GLITTER * 1000 + k * 16 + grid.step)
+            u = u * np.float32(0.5) + np.float32(0.5)
             spark = (u < prob) & (sunlit > np.float32(0.5))
-            boost = np.float32(0.35) * level_dim * np.where(spark, np.float32(1.0), np.float32(0.0))
-            phases[k] += boost[..., None]
+            boost = np.where(spark, np.float32(0.45) * (np.float32(0.6) + u / prob * np.float32(0.4)),
+                             np.float32(0.0))
+            phases[k] += (boost / np.float32(level))[..., None]

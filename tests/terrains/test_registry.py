@@ -1,0 +1,74 @@
+"""The registry and the scenario's terrain section: names, entry points, parameter validation."""
+
+import numpy as np
+import pytest
+from pydantic import BaseModel, ValidationError
+
+import terrains
+from terrains import TERRAIN_KINDS, TerrainSection, make_terrain, register, terrain_class
+from terrains.base import Sample, SampleGrid, Terrain, TileKey
+
+
+class _Scenario(BaseModel):  # the scenario loader nests the section like this
+    terrain: TerrainSection
+
+
+def test_builtin_kinds_are_registered():
+    assert set(TERRAIN_KINDS) >= {"boreal", "forest_canopy", "snow", "water", "dem"}
+    for name in TERRAIN_KINDS:
+        assert issubclass(terrain_class(name), Terrain)
+
+
+def test_invalid_param_names_its_location():
+    with pytest.raises(ValidationError) as err:
+        _Scenario.model_validate({"terrain": {"kind": "forest_canopy", "params": {"density": 3}}})
+    assert err.value.errors()[0]["loc"] == ("terrain", "params", "density")
+    with pytest.raises(ValidationError) as err:
+        _Scenario.model_validate({"terrain": {"kind": "boreal", "params": {"densty": 0.5}}})
+    assert err.value.errors()[0]["loc"] == ("terrain", "params", "densty")
+    assert err.value.errors()[0]["type"] == "extra_forbidden"
+
+
+def test_unknown_kind_lists_the_known_ones():
+    with pytest.raises(ValidationError) as err:
+        _Scenario.model_validate({"terrain": {"kind": "tundra"}})
+    e = err.value.errors()[0]
+    assert e["loc"] == ("terrain", "kind") and "boreal" in e["msg"] and "module:Class" in e["msg"]
+
+
+def test_section_is_frozen_and_fills_defaults():
+    sec = TerrainSection(kind="snow", seed=3, params={"glitter": 0.2})
+    assert sec.params["glitter"] == 0.2 and sec.params["sun_elevation_deg"] == 14.0
+    with pytest.raises(ValidationError):
+        sec.seed = 4
+    with pytest.raises(ValidationError):
+        TerrainSection(kind="snow", extra=1)
+
+
+def test_entry_point_string_and_user_kind():
+    sec = TerrainSection(kind="terrains.snow:SnowTerrain", params={"glitter": 0.0})
+    assert type(make_terrain(sec, texel_m=0.1)).__name__ == "SnowTerrain"
+    with pytest.raises(ValidationError, match="cannot load"):
+        TerrainSection(kind="no_such_module:Thing")
+
+    class Flat(Terrain):
+        def height_m(self, x_m, y_m):
+            return np.zeros(np.broadcast(np.asarray(x_m), np.asarray(y_m)).shape)
+
+        def sample(self, grid: SampleGrid) -> Sample:
+            ny, nx = grid.shape
+            return Sample(np.zeros((ny, nx), np.float32), np.full((1, ny, nx, 3), 128, np.uint8))
+
+    register("test_flat", Flat)
+    try:
+        t = make_terrain(TerrainSection(kind="test_flat"), texel_m=0.5)
+        assert "test_flat" in TERRAIN_KINDS and t.tile(TileKey(0, 0, 0)).rgb.shape == (1, 513, 513, 3)
+        with pytest.raises(ValueError, match="already registered"):
+            register("test_flat", "terrains.snow:SnowTerrain")
+    finally:
+        terrains._REGISTRY.pop("test_flat", None)
+
+
+def test_texel_must_be_positive():
+    with pytest.raises(ValueError, match="texel_m"):
+        make_terrain(TerrainSection(kind="snow"), texel_m=0.0)
