@@ -236,5 +236,11 @@ class SubprocessHost:
         self._proc = None
 
 
-#: NavigatorSection.isolation -> host class
-HOSTS = {"in_process": InProcessHost, "subprocess": SubprocessHost}
+def _network_host(*args):
+    from harness.network_host import NetworkHost  # imports this module: resolved when first used
+
+    return NetworkHost(*args)
+
+
+#: NavigatorSection.isolation -> host class (or factory)
+HOSTS = {"in_process": InProcessHost, "subprocess": SubprocessHost, "network": _network_host}

@@ -41,16 +41,20 @@ class NavigatorSection(BaseModel):
     """``navigator: {kind: reference_vo, params: {...}, isolation: subprocess, timeout_s: 10}``.
 
     isolation: "in_process" (called directly) or "subprocess" (its own process, so a crash, an
-    exit() or a hang becomes a recorded failure); None takes the navigator class's ``ISOLATION``
-    (default "in_process"). timeout_s: longest time one frame may take (subprocess isolation).
+    exit() or a hang becomes a recorded failure), or "network" (a frame client over the frame
+    transport, docs/frame_transport.md); None takes the navigator class's ``ISOLATION`` (default
+    "in_process"). timeout_s: longest time one frame may take (subprocess and network isolation).
+    listen: "HOST:PORT" where a network host waits for an external frame client (a Jetson); None
+    starts a local frame client on 127.0.0.1.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: str = "reference_vo"
     params: dict[str, Any] = Field(default_factory=dict)
-    isolation: Literal["in_process", "subprocess"] | None = None
+    isolation: Literal["in_process", "subprocess", "network"] | None = None
     timeout_s: float = Field(30.0, gt=0.0)
+    listen: str | None = Field(None, pattern=r"^[^:\s]+:\d{1,5}$")
 
     @property
     def resolved_isolation(self) -> str:
