@@ -30,6 +30,7 @@ from harness.mavlink_sink import MavlinkSink
 from harness.mission_clock import LockstepClock
 from harness.navigator_host import HOSTS, NavigatorFailure
 from harness.poses import StampedPoses
+from harness.realtime import RealtimeClock, realtime_steps
 from harness.recording import Recording
 from harness.scenario import Scenario
 from harness.trajectory_files import write_tum
@@ -96,9 +97,11 @@ def gate_plan(scenario: Scenario, scenario_path: Path | None, gate_file: Path | 
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path | None = None,
-                 gate_file: Path | None = None, max_frames: int | None = None, progress: bool = True) -> RunResult:
+                 gate_file: Path | None = None, max_frames: int | None = None, progress: bool = True,
+                 realtime: bool = False) -> RunResult:
     """Fly ``scenario`` and write every output into ``out_dir``. Raises HarnessError on bad input
-    (before anything runs); a navigator failure or a failed gate is a result, not an exception."""
+    (before anything runs); a navigator failure or a failed gate is a result, not an exception.
+    realtime: deliver frames at the camera rate to a navigator in its own process (harness/realtime.py)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plan = gate_plan(scenario, scenario_path, gate_file)
@@ -108,9 +111,9 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
     calibration = source.calibration
     versions = software_versions(source.gl_renderer, source.gl_version)
     run_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
-    clock = LockstepClock(0.0)
+    clock = RealtimeClock() if realtime else LockstepClock(0.0)
     sink = MavlinkSink(scenario.mavlink.sink, tlog_path=out / "mavlink.tlog", clock=clock).start()
-    host = HOSTS[scenario.navigator.resolved_isolation](scenario.navigator, scenario.mavlink.bridge, f"udpout:127.0.0.1:{sink.port}",
+    host = HOSTS["network" if realtime else scenario.navigator.resolved_isolation](scenario.navigator, scenario.mavlink.bridge, f"udpout:127.0.0.1:{sink.port}",
                          out / "navigator.log")
     recording = None
     if scenario.recording.enabled:
@@ -123,6 +126,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
     interrupted = False
     frames_done = 0
     bar = None
+    steps = None
     try:
         host.start(calibration)
         if progress:
@@ -130,19 +134,22 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
 
             bar = tqdm(total=n_frames, unit="frame", desc=scenario.name, dynamic_ncols=True, leave=True)
         last_reset = 0
-        for sim, step in lockstep_steps(source.frames(0, n_frames), host, sink, clock):
-            est = step.estimate
-            state = est.state.value if est is not None else "NO_OUTPUT"
+        steps = (realtime_steps(source.frames(0, n_frames), host, sink, clock, calibration.fps) if realtime
+                 else lockstep_steps(source.frames(0, n_frames), host, sink, clock))
+        for sim, step in steps:  # step None: a real-time frame the navigator dropped
+            est = step.estimate if step is not None else None
+            state = est.state.value if est is not None else ("NO_OUTPUT" if step is not None else "DROPPED")
+            navigator_ms = step.navigator_ms if step is not None else None
             states[state] += 1
             frames_done += 1
             per_frame.append({"index": sim.frame.index, "t_s": sim.t_exposure_s, "state": state,
                               "tracked": est.num_tracked if est is not None else 0,
-                              "render_ms": sim.render_ms, "navigator_ms": step.navigator_ms})
+                              "render_ms": sim.render_ms, "navigator_ms": navigator_ms})
             if recording is not None:
                 recording.log_frame(sim.frame.index, sim.t_exposure_s, sim.world_from_cam, sim.frame.image,
                                     est.keypoints_px if est is not None else None, state,
                                     {"tracked_features": est.num_tracked if est is not None else 0,
-                                     "render_ms": sim.render_ms, "navigator_ms": step.navigator_ms})
+                                     "render_ms": sim.render_ms, "navigator_ms": navigator_ms})
                 if est is not None and est.reset_counter != last_reset:
                     recording.log_event(sim.frame.index, sim.t_exposure_s,
                                         f"navigator reset (reset_counter {est.reset_counter})", "WARN")
@@ -180,6 +187,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
         "min_agl_m": source.min_agl_m, "texel_m": source.texel_m,
         "navigator_failure": failure.to_dict() if failure else None, "interrupted": interrupted,
         "renderer": source.renderer.stats(),
+        "realtime": steps.summary(sink_report) if realtime and steps is not None else None,
     }
     extra = _extra_metrics(run_info, sink_report, score)
     metrics = flatten_metrics(score or {}, extra)
@@ -233,6 +241,9 @@ def _extra_metrics(run: dict, sink: dict, score: dict | None) -> dict:
     ate = ((score or {}).get("ape_trans") or {}).get("rmse")
     if ate is not None and run["distance_m"] > 0:
         extra["ate_rmse_pct_distance"] = 100.0 * ate / run["distance_m"]
+    if run.get("realtime"):  # real-time mode: gate on what the navigator dropped and on its latency
+        extra["realtime_drop_ratio"] = run["realtime"]["drop_ratio"]
+        extra["realtime_latency_p95_ms"] = run["realtime"]["latency_ms"]["p95"]
     latency = (sink or {}).get("latency") or {}
     for key in ("mean_ms", "p95_ms", "max_ms"):
         if latency.get(key) is not None:

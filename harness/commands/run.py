@@ -22,6 +22,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=int, help="override the scenario's master seed")
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--realtime", action="store_true",
+                   help="deliver frames at the camera rate in wall-clock time to the navigator in its own process, "
+                        "dropping what it cannot keep up with (default: lockstep; docs/frame_transport.md)")
+    p.add_argument("--listen", metavar="HOST:PORT",
+                   help="wait for an external frame client (e.g. on a Jetson) on this address instead of starting "
+                        "the navigator here (navigator isolation 'network')")
     p.set_defaults(func=run)
 
 
@@ -38,6 +44,8 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         out["seed"] = args.seed
     if args.no_recording:
         out.setdefault("recording", {})["enabled"] = False
+    if args.listen:
+        out.setdefault("navigator", {}).update(isolation="network", listen=args.listen)
     return out
 
 
@@ -47,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario, overrides_from_args(args))
     result = run_scenario(scenario, args.out, scenario_path=args.scenario, gate_file=args.gate,
-                          max_frames=args.frames, progress=not args.no_progress)
+                          max_frames=args.frames, progress=not args.no_progress, realtime=args.realtime)
     r = result.report
     score = r.get("score") or {}
     ate = (score.get("ape_trans") or {}).get("rmse")
@@ -59,6 +67,14 @@ def run(args: argparse.Namespace) -> int:
     for c in r["gate"]["criteria"]:
         if c["verdict"] != "pass":
             lines.append(f"  gate {c['verdict']}: {c['name']} ({c['reason']})")
+    rt = r["run"].get("realtime")
+    if rt:
+        lat = rt["latency_ms"]
+        lines.append(f"  real time at {rt['fps_camera']:g} fps: {rt['frames_delivered']} frames delivered, "
+                     f"{rt['frames_processed']} processed, {rt['frames_dropped_by_navigator']} dropped by the navigator, "
+                     f"{rt['frames_skipped_by_harness']} skipped by the harness, {rt['render_stalls']} render stalls; "
+                     f"latency mean {lat['mean'] if lat['mean'] is not None else float('nan'):.1f} ms, "
+                     f"p95 {lat['p95'] if lat['p95'] is not None else float('nan'):.1f} ms")
     if r["run"].get("navigator_failure"):
         f = r["run"]["navigator_failure"]
         lines.append(f"  navigator {f['kind']}: {f['message']}")
