@@ -8,6 +8,8 @@ a run would feed its navigator (same scenario, same seed, same frames).
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
 from dataclasses import dataclass
 from typing import Iterator
@@ -111,8 +113,56 @@ class FrameSource:
         rgb, depth = self.renderer.render(world_from_cam, t_s=t_s, want_depth=self._need_depth)
         return (rgb, depth) if self._need_depth else rgb
 
-    def frames(self, start: int = 0, stop: int | None = None) -> Iterator[SimFrame]:
-        """Yield frames ``start`` .. ``stop - 1`` in order, one at a time."""
+    def frames(self, start: int = 0, stop: int | None = None, prefetch: bool = True) -> Iterator[SimFrame]:
+        """Yield frames ``start`` .. ``stop - 1`` in order.
+
+        prefetch: render the next frame on a worker thread while the caller works on this one (the
+        renderer and the camera model release the GIL in OpenGL, OpenCV and numpy, so the two overlap
+        on two cores). At most one frame waits in the queue; the frames are the same either way,
+        because rendering never depends on what the navigator does.
+        """
+        if not prefetch:
+            yield from self._frames(start, stop)
+            return
+        q: queue.Queue = queue.Queue(maxsize=1)
+        stop_event = threading.Event()
+        done = object()
+
+        def produce() -> None:
+            try:
+                for item in self._frames(start, stop):
+                    while not stop_event.is_set():
+                        try:
+                            q.put(item, timeout=0.1)
+                            break
+                        except queue.Full:
+                            continue
+                    if stop_event.is_set():
+                        return
+                q.put(done)
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the consumer's thread
+                q.put(exc)
+
+        worker = threading.Thread(target=produce, name="frame-source", daemon=True)
+        worker.start()
+        try:
+            while True:
+                item = q.get()
+                if item is done:
+                    return
+                if isinstance(item, BaseException):
+                    raise item
+                yield item
+        finally:
+            stop_event.set()
+            while worker.is_alive():
+                try:
+                    q.get(timeout=0.1)
+                except queue.Empty:
+                    pass
+            worker.join()
+
+    def _frames(self, start: int, stop: int | None) -> Iterator[SimFrame]:
         sched = self.schedule
         stop = len(self) if stop is None else min(stop, len(self))
         t_prev = sched.t_exposure_s[start - 1] if start > 0 else sched.t_exposure_s[0] - 1.0 / self.calibration.fps

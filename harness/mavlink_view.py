@@ -182,9 +182,24 @@ class LinkView:
 
     @cached_property
     def unit_slope(self) -> float | None:
-        """Robust slope of usec (as seconds) against arrival (s), or None when too short to fit."""
+        """Robust slope of usec (as seconds) against arrival (s), or None when too short to fit.
+
+        Fitted as arrival against usec, then inverted: the latency jitter lives in the arrival times,
+        and a ratio with the noise in its denominator is biased upwards (by 4 % for ±0.2 s of jitter
+        over 1 s pairs, which would fail a correct µs stream). Pairs span half the stream so that the
+        jitter weighs as little as the record allows; a few jumps still spoil only a few pairs."""
         m = self.timestamped
-        return robust_slope(self.arrival_s[m], self.rec.col("usec")[m] * 1e-6)
+        usec_s = self.rec.col("usec")[m] * 1e-6
+        arrival_s = self.arrival_s[m]
+        order = np.argsort(usec_s, kind="stable")
+        usec_s, arrival_s = usec_s[order], arrival_s[order]
+        if len(usec_s) < 3:
+            return None
+        span = usec_s[-1] - usec_s[0]
+        inverse = robust_slope(usec_s, arrival_s, baseline_s=max(1.0, 0.5 * span))
+        if inverse is None or inverse <= 0:
+            return robust_slope(self.arrival_s[m], self.rec.col("usec")[m] * 1e-6)
+        return 1.0 / inverse
 
     @cached_property
     def units_ok(self) -> bool:

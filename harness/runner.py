@@ -164,8 +164,9 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
     finally:
         if bar is not None:
             bar.close()
+        messages_sent = host.messages_sent
         host.close()
-        sink.wait_for(host.messages_sent, SINK_WAIT_S)
+        sink.wait_for(messages_sent, SINK_WAIT_S)
         sink.stop()
         source.close()
     gt_all = source.ground_truth()
@@ -182,7 +183,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
         "fps_wall": frames_done / wall_s if wall_s > 0 else None,
         "states": dict(states), "render_ms": _stats_ms(r["render_ms"] for r in per_frame),
         "navigator_ms": _stats_ms(r["navigator_ms"] for r in per_frame),
-        "messages_sent": host.messages_sent, "distance_m": gt.path_length_m(),
+        "messages_sent": messages_sent, "distance_m": gt.path_length_m(),
         "duration_s": float(gt.t_s[-1] - gt.t_s[0]) if len(gt) > 1 else 0.0,
         "min_agl_m": source.min_agl_m, "texel_m": source.texel_m,
         "navigator_failure": failure.to_dict() if failure else None, "interrupted": interrupted,
