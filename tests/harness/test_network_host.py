@@ -227,26 +227,30 @@ def test_no_client_or_no_ready_is_a_hang(sink, tmp_path, monkeypatch):
     host2.close()
 
 
-def _tiny_scenario(tmp_path, navigator: dict):
+def _tiny_scenario(tmp_path, navigator: dict, render_scale: float = 0.1):
     from harness.scenario import load_scenario
 
-    return load_scenario(HERE.parent.parent / "scenarios" / "demo.yaml",
-                         {"camera": {"render_scale": 0.1}, "navigator": navigator, "recording": {"enabled": False}})
+    return load_scenario(HERE.parent.parent / "scenarios" / "demo.yaml", {
+        "camera": {"render_scale": render_scale}, "navigator": navigator, "recording": {"enabled": False}})
 
 
 def test_full_small_run_through_a_frame_client_child(tmp_path):
     from harness.runner import run_scenario
 
-    scenario = _tiny_scenario(tmp_path, {"kind": "reference_vo", "isolation": "network"})
-    result = run_scenario(scenario, tmp_path / "run", max_frames=24, progress=False)
+    n = 32  # at render scale 0.2 the reference VO initialises at about frame 24
+    scenario = _tiny_scenario(tmp_path, {"kind": "reference_vo", "isolation": "network"}, render_scale=0.2)
+    result = run_scenario(scenario, tmp_path / "run", max_frames=n, progress=False)
     report = json.loads((tmp_path / "run" / "report.json").read_text())
     run = report["run"]
-    assert run["frames_run"] == 24 and run["navigator_failure"] is None and run["realtime"] is None
-    assert sum(run["states"].values()) == 24 and "DROPPED" not in run["states"]
-    assert run["navigator_ms"]["n"] == 24
+    assert run["frames_run"] == n and run["navigator_failure"] is None and run["realtime"] is None
+    assert sum(run["states"].values()) == n and "DROPPED" not in run["states"]
+    assert run["navigator_ms"]["n"] == n
+    ok = run["states"].get("OK", 0)
+    assert ok > 0 and report["sink"]["link"]["by_type"]["VISION_POSITION_ESTIMATE"] == ok == run["messages_sent"]
+    assert len((tmp_path / "run" / "est.tum").read_text().splitlines()) == ok + 1  # + the header
     assert result.out_dir == tmp_path / "run"
     log = (tmp_path / "run" / "navigator.log").read_text()
-    assert "navigator reference_vo" in log and "processed 24, dropped 0" in log
+    assert "navigator reference_vo" in log and f"processed {n}, dropped 0" in log
 
 
 def test_failed_client_still_writes_the_report(tmp_path):

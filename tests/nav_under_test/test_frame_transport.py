@@ -126,6 +126,38 @@ def test_header_layout_is_little_endian_and_documented():
     assert data[12:] == b"\x01\x00x"
 
 
+def test_payload_offsets_are_the_documented_ones():
+    """docs/frame_transport.md's offset tables, read back with struct as a C++ client would."""
+    session = ft.encode(ft.Session(CAL, "udpout:1.2.3.4:5", {}))[ft.HEADER_BYTES:]
+    assert struct.unpack_from("<HBB", session, 0) == (1, 0, 0)
+    assert struct.unpack_from("<II", session, 4) == (64, 48)
+    assert struct.unpack_from("<6d", session, 12) == (50.0, 51.0, 32.0, 24.5, 30.0, 1.2e-5)
+    assert struct.unpack_from("<16d", session, 60) == tuple(CAL.body_from_cam.ravel())
+    assert struct.unpack_from("<BBH", session, 188) == (1, 5, 0)
+    assert struct.unpack_from("<5d", session, 192) == CAL.distortion
+    assert struct.unpack_from("<H", session, 232)[0] == len("udpout:1.2.3.4:5")
+
+    frame, sensors = _frame(index=5, n_imu=3)
+    payload = ft.encode(ft.FrameMessage(frame, sensors))[ft.HEADER_BYTES:]
+    assert struct.unpack_from("<Idd", payload, 0) == (5, frame.t_s, 41.25)
+    assert struct.unpack_from("<9d", payload, 20) == tuple(sensors.attitude_ned_from_body.ravel())
+    assert struct.unpack_from("<I", payload, 92)[0] == 3
+    assert struct.unpack_from("<7d", payload, 96) == tuple(sensors.imu[0])
+    key_at = 96 + 56 * 3
+    assert struct.unpack_from("<H", payload, key_at)[0] == 10 and payload[key_at + 2:key_at + 12] == b"000005.png"
+    assert struct.unpack_from("<BBBBIII", payload, key_at + 12) == (0, 3, 1, 0, 48, 64, 48 * 64 * 3)
+    assert payload[key_at + 28:] == frame.image.tobytes()
+
+    result = ft.encode(ft.Result.from_estimate(9, _estimate(), 0.3, True, 42, 12.5))[ft.HEADER_BYTES:]
+    assert struct.unpack_from("<IBBBB", result, 0) == (9, 0, 2, 7, 0)
+    assert struct.unpack_from("<ddIIQ", result, 8) == (0.25, 12.5, 3, 2, 42)
+    assert struct.unpack_from("<16d", result, 40) == tuple(_estimate().odom_from_cam.ravel())
+    assert struct.unpack_from("<I4f", result, 168) == (2, 10.5, 20.25, 30.0, 40.0)
+
+    hello = ft.encode(ft.Hello("n", 1, 2, ft.ImageEncoding.JPEG, 80))[ft.HEADER_BYTES:]
+    assert struct.unpack_from("<HHBBHH", hello, 0) == (1, 2, 1, 80, 0, 1) and hello[10:] == b"n"
+
+
 # ---- bad bytes -----------------------------------------------------------------------------------
 
 def test_every_truncation_of_a_frame_is_a_clear_error():
