@@ -89,8 +89,8 @@ class BorealTerrain(Terrain):
         self.sun = sun_vector(p.sun_azimuth_deg, p.sun_elevation_deg)
         self.roads = RoadNetwork(self.seed, S_ROADS, p.road_spacing_m, keep=p.road_keep, bend=0.18)
         # thresholds from the seed's own field statistics, so the shares hold whatever the seed
-        rng_x = noise.uniform(self.seed, 999, np.arange(20000), 1).astype(np.float64) * 40000.0 - 20000.0
-        rng_y = noise.uniform(self.seed, 999, np.arange(20000), 2).astype(np.float64) * 40000.0 - 20000.0
+        rng_x = noise.uniform(self.seed, 999, 1, np.arange(20000)).astype(np.float64) * 40000.0 - 20000.0
+        rng_y = noise.uniform(self.seed, 999, 2, np.arange(20000)).astype(np.float64) * 40000.0 - 20000.0
         raw = self._raw_points(rng_x, rng_y)
         self.q_lake = float(np.quantile(raw["land"], p.lake_share)) if p.lake_share > 0 else -9.0
         low = raw["land"] + 0.6 * raw["wet"]
@@ -150,7 +150,7 @@ class BorealTerrain(Terrain):
         for di in (-1, 0, 1):
             for dj in (-1, 0, 1):
                 i, j = ci + di, cj + dj
-                u = [noise.uniform(self.seed, S_CUTS, i, j, k).astype(np.float64) for k in range(6)]
+                u = [noise.uniform(self.seed, S_CUTS, k, i, j).astype(np.float64) for k in range(6)]
                 cx = (i + 0.2 + 0.6 * u[0]) * CUT_CELL_M
                 cy = (j + 0.2 + 0.6 * u[1]) * CUT_CELL_M
                 hl, hw = 30.0 + 60.0 * u[2], 20.0 + 45.0 * u[3]
@@ -218,7 +218,7 @@ class BorealTerrain(Terrain):
             empty = np.zeros((0, 2))
             return Buildings(empty, empty, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0),
                              np.zeros((0, 3), np.float32)), empty
-        u = [noise.uniform(self.seed, S_BUILD, ids, k).astype(np.float64) for k in range(5)]
+        u = [noise.uniform(self.seed, S_BUILD, k, ids).astype(np.float64) for k in range(5)]
         half_len = 5.0 + 5.0 * u[0]
         half_wid = 3.5 + 2.5 * u[1]
         normal = np.stack([-tan[:, 1], tan[:, 0]], axis=-1) * side[:, None]
@@ -334,13 +334,14 @@ class BorealTerrain(Terrain):
             self._paint_roads(fine, segs, albedo)
         if len(yards):
             self._paint_yards(grid, yards, albedo)
+        flat = albedo.reshape(-1, 3)  # a view: albedo is contiguous
         if len(trees):
-            own, rad = owner[inner], radial[inner]
-            crown_col = trees.colour[np.maximum(own, 0)]
-            crown_col *= (np.float32(1.06) - np.float32(0.10) * rad)[..., None]
-            np.copyto(albedo, crown_col, where=on_tree[inner][..., None])
+            sel = np.flatnonzero(on_tree[inner])
+            own, rad = owner[inner].ravel()[sel], radial[inner].ravel()[sel]
+            flat[sel] = trees.colour[own] * (np.float32(1.06) - np.float32(0.10) * rad)[:, None]
         if len(bld):
-            np.copyto(albedo, bld.roof[np.maximum(roof_owner[inner], 0)], where=on_roof[inner][..., None])
+            sel = np.flatnonzero(on_roof[inner])
+            flat[sel] = bld.roof[roof_owner[inner].ravel()[sel]]
 
         shade = lambert(dzdx, dzdy, self.sun, p.ambient)
         shadow = np.maximum(features.splat_tree_shadows(grid, trees, self.sun, obj[inner]), roof_shadow[inner])

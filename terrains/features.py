@@ -73,7 +73,7 @@ def caster_bounds(bounds_m: tuple[float, float, float, float], sun: np.ndarray,
 
 def cell_uniforms(cx: np.ndarray, cy: np.ndarray, seed: int, salt: int, n: int) -> np.ndarray:
     """(n, k) float32 uniforms in [0, 1) per cell: the random numbers that place and shape its object."""
-    return np.stack([noise.uniform(seed, salt, cx, cy, j) for j in range(n)])
+    return np.stack([noise.uniform(seed, salt, j, cx, cy) for j in range(n)])
 
 
 def _stamp_axes(grid: SampleGrid, x_m: np.ndarray, y_m: np.ndarray, half: int):
@@ -226,8 +226,8 @@ class RoadNetwork:
 
     def node_xy(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """Lattice indices (k,) -> node positions (k, 2), metres."""
-        jx = noise.uniform(self.seed, self.salt, i, j, 1).astype(np.float64) - 0.5
-        jy = noise.uniform(self.seed, self.salt, i, j, 2).astype(np.float64) - 0.5
+        jx = noise.uniform(self.seed, self.salt, 1, i, j).astype(np.float64) - 0.5
+        jy = noise.uniform(self.seed, self.salt, 2, i, j).astype(np.float64) - 0.5
         return np.stack([(i + 0.5 + 0.5 * jx) * self.spacing_m, (j + 0.5 + 0.5 * jy) * self.spacing_m], axis=-1)
 
     def edges_near(self, bounds_m: tuple[float, float, float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -235,12 +235,12 @@ class RoadNetwork:
         i, j = cells_over(bounds_m, self.spacing_m, 1.5 * self.spacing_m)
         starts, ctrls, ends = [], [], []
         for axis, (di, dj) in enumerate(((1, 0), (0, 1))):
-            exists = noise.uniform(self.seed, self.salt, i, j, 10 + axis) < np.float32(self.keep)
+            exists = noise.uniform(self.seed, self.salt, 10 + axis, i, j) < np.float32(self.keep)
             ii, jj = i[exists], j[exists]
             p0, p2 = self.node_xy(ii, jj), self.node_xy(ii + di, jj + dj)
             d = p2 - p0
             normal = np.stack([-d[:, 1], d[:, 0]], axis=-1)
-            u = noise.uniform(self.seed, self.salt, ii, jj, 20 + axis).astype(np.float64) - 0.5
+            u = noise.uniform(self.seed, self.salt, 20 + axis, ii, jj).astype(np.float64) - 0.5
             starts.append(p0)
             ctrls.append((p0 + p2) / 2 + normal * (u * 2 * self.bend)[:, None])
             ends.append(p2)
@@ -271,7 +271,7 @@ class RoadNetwork:
         chosen = noise.uniform(self.seed, salt, key_i, key_j, axis) < np.float32(prob)
         pos, tan, side, ids = [], [], [], []
         for k in range(per_site):
-            u = noise.uniform(self.seed, salt, key_i, key_j, axis, 100 + k)
+            u = noise.uniform(self.seed, salt, 100 + k, key_i, key_j, axis)
             take = chosen & (u < np.float32(0.75))
             t = 0.05 + 0.02 * k + 0.03 * u.astype(np.float64)
             t = np.where(take, t, 0.5)

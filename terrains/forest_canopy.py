@@ -86,7 +86,7 @@ class ForestCanopyTerrain(Terrain):
         y = (cy + 0.5 + jitter * (u[1] - 0.5)) * self.cell_m
         present = u[2] < p.density
         variant = np.minimum((u[3] * self.n_variants).astype(np.int64), self.n_variants - 1)
-        vu = [noise.uniform(self.seed, S_TINT, variant, k).astype(np.float64) for k in range(3)]
+        vu = [noise.uniform(self.seed, S_TINT, k, variant).astype(np.float64) for k in range(3)]
         size = 1.0 + var * 0.8 * (vu[0] - 0.5) * 2.0 + 0.03 * (u[4] - 0.5)
         radius = (p.crown_radius_m * size).astype(np.float32)
         height = (p.canopy_height_m * (1.0 + var * 0.5 * (vu[1] - 0.5) * 2.0 + 0.03 * (u[4] - 0.5))).astype(np.float32)

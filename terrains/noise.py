@@ -15,6 +15,7 @@ bits at identical coordinates (tested).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -26,7 +27,7 @@ _INV_2_24 = np.float32(1.0 / (1 << 24))
 
 def _u32(values: np.ndarray | int) -> np.ndarray:
     """Any integer array (int64, possibly negative) -> uint32 bit pattern, wrapping modulo 2**32."""
-    return (np.asarray(values, dtype=np.int64) & 0xFFFFFFFF).astype(np.uint32)
+    return np.asarray(values, dtype=np.int64).astype(np.uint32)  # C cast: modulo 2**32
 
 
 def _fmix(h: np.ndarray) -> np.ndarray:
@@ -38,13 +39,36 @@ def _fmix(h: np.ndarray) -> np.ndarray:
     return h ^ (h >> np.uint32(16))
 
 
-def hash_u32(seed: int, *keys: np.ndarray | int) -> np.ndarray:
-    """Integer keys (broadcastable int arrays) and a seed -> uint32 hash of the same broadcast shape."""
-    with np.errstate(over="ignore"):  # uint32 wrap-around is the point
-        h = _fmix(_u32(seed) * _GOLD + np.uint32(0x6A09E667))
-        for key in keys:
-            h = _fmix((h ^ _u32(key)) * _GOLD)
+def _fmix_int(h: int) -> int:
+    """_fmix on a Python int (the same function, bit for bit): scalar keys stay out of numpy."""
+    h ^= h >> 16
+    h = (h * 0x85EBCA6B) & 0xFFFFFFFF
+    h ^= h >> 13
+    h = (h * 0xC2B2AE35) & 0xFFFFFFFF
+    return h ^ (h >> 16)
+
+
+@lru_cache(maxsize=65536)
+def _prefix(seed: int, scalars: tuple[int, ...]) -> int:
+    h = _fmix_int(((seed & 0xFFFFFFFF) * 0x9E3779B1 + 0x6A09E667) & 0xFFFFFFFF)
+    for key in scalars:
+        h = _fmix_int(((h ^ (key & 0xFFFFFFFF)) * 0x9E3779B1) & 0xFFFFFFFF)
     return h
+
+
+def hash_u32(seed: int, *keys: np.ndarray | int) -> np.ndarray:
+    """Integer keys (broadcastable int arrays or ints) and a seed -> uint32 hash of the broadcast shape.
+
+    Leading scalar keys are folded in Python (and cached), so put scalars (salts, indices of a
+    value) before arrays: the result is the same function of the keys either way."""
+    n_scalar = 0
+    while n_scalar < len(keys) and isinstance(keys[n_scalar], (int, np.integer)):
+        n_scalar += 1
+    h = np.uint32(_prefix(int(seed), tuple(int(k) for k in keys[:n_scalar])))
+    with np.errstate(over="ignore"):  # uint32 wrap-around is the point
+        for key in keys[n_scalar:]:
+            h = _fmix((h ^ _u32(key)) * _GOLD)
+    return np.asarray(h)
 
 
 def uniform(seed: int, *keys: np.ndarray | int) -> np.ndarray:
@@ -165,7 +189,8 @@ def grain_grid(gx: np.ndarray, gy: np.ndarray, seed: int, salt: int) -> np.ndarr
     needs no more.
     """
     kx = (_u32(gx) * np.uint32(0x27D4EB2D))[None, :]
-    ky = (_fmix(_u32(gy) ^ hash_u32(seed, salt)) * np.uint32(0x165667B1))[:, None]
+    with np.errstate(over="ignore"):
+        ky = (_fmix(_u32(gy) ^ hash_u32(seed, salt)) * np.uint32(0x165667B1))[:, None]
     with np.errstate(over="ignore"):
         h = (kx ^ ky) * _M1
     h ^= h >> np.uint32(15)

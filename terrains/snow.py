@@ -25,7 +25,7 @@ class SnowParams(BaseModel):
 
     relief_m: float = Field(8.0, ge=0.0, le=400.0, description="amplitude of the ground under the snow")
     drift_contrast: float = Field(0.3, ge=0.0, le=1.0, description="height of the wind drifts (0 = flat)")
-    tree_density: float = Field(0.03, ge=0.0, le=1.0, description="share of 8 m cells holding a tree")
+    tree_density: float = Field(0.015, ge=0.0, le=1.0, description="share of 8 m cells holding a tree")
     track_spacing_m: float = Field(500.0, ge=50.0, le=20000.0, description="mean spacing of ski/snowmobile tracks")
     glitter: float = Field(0.6, ge=0.0, le=1.0, description="density of ice-crystal sparkles")
     sun_azimuth_deg: float = Field(180.0, ge=-360.0, le=360.0)
@@ -37,7 +37,7 @@ SNOW = rgb(0.80, 0.82, 0.85)
 SKYLIGHT = rgb(0.86, 0.92, 1.06)  # tint of shade on snow: lit by the blue sky only
 SPRUCE = rgb(0.16, 0.22, 0.17)
 SNOWY_CROWN = rgb(0.70, 0.73, 0.75)
-BIRCH = rgb(0.50, 0.46, 0.43)
+BIRCH = rgb(0.70, 0.69, 0.69)  # a leafless crown: snow seen through a veil of twigs
 TRACK = rgb(0.72, 0.75, 0.80)
 
 TREE_CELL_M = 8.0

@@ -76,7 +76,7 @@ K = np.array([[FX, 0, CX], [0, FY, CY], [0, 0, 1.0]])
 
 @pytest.fixture(scope="module")
 def marker_renderer():
-    with Renderer(MarkerTerrain(texel_m=0.02), W, H, FX, FY, CX, CY, RendererSection()) as r:
+    with Renderer(MarkerTerrain(texel_m=0.02), W, H, FX, FY, CX, CY, RendererSection(), zfar_m=600.0) as r:
         yield r
 
 

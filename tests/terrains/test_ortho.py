@@ -48,17 +48,17 @@ def test_png_ortho_with_world_file(tmp_path):
     (["--param", "stand_density=3"], "--param stand_density"),
     (["--terrain", "tundra"], "unknown terrain kind"),
 ])
-def test_bad_arguments_exit_2_with_one_line(tmp_path, argv, message):
-    base = {"--terrain": "boreal", "--bbox": "0,0,10,10", "--gsd": "1", "--out": str(tmp_path / "x.tif")}
-    args = dict(base)
-    extra = []
-    for i in range(0, len(argv), 2):
-        if argv[i] in args:
-            args[argv[i]] = argv[i + 1]
-        else:
-            extra += argv[i:i + 2]
-    cmd = [sys.executable, "-m", "harness", "terrain", "ortho"] + [v for kv in args.items() for v in kv] + extra
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2
-    assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1
+def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, argv, message):
+    args = {"--terrain": "boreal", "--bbox": "0,0,10,10", "--gsd": "1", "--out": str(tmp_path / "x.tif")}
+    args.update(dict(zip(argv[::2], argv[1::2])))
+    assert main(["terrain", "ortho"] + [v for kv in args.items() for v in kv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "x.tif").exists()
+
+
+def test_cli_process_exit_code(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "harness", "terrain", "ortho", "--terrain", "snow", "--bbox",
+                          "-5,-5,5,5", "--gsd", "2", "--out", str(tmp_path / "nodir" / "x.tif")],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "--out" in res.stderr

@@ -1,0 +1,136 @@
+"""Feature statistics per terrain kind, by the seed's rules: does VO succeed and fail where it does in the field?
+
+Flies each kind straight east at constant height above the terrain (default 150 m AGL, 24 m/s,
+30 FPS) with an ideal IMX477 pinhole camera (2028 x 1520, f = 6 mm / 3.1 um = 1935 px) looking
+straight down, and reports per kind: ORB features per frame (2000, 1.15, 8 levels, FAST 15 with
+the fallback to 7 in empty cells), the match rate between consecutive frames under the seed's rule
+(Hamming < 50 and second best > 1.5 x best), RANSAC (essential matrix, 2 px) inliers per frame,
+the texel size against the GSD, and render milliseconds per frame.
+
+    python benchmarks/terrain_features.py --json            # the full run (90 frames per kind)
+    python benchmarks/terrain_features.py --quick --json    # 12 frames per kind
+
+Targets (the issue's): boreal 40-70 % with >= 500 features per frame; forest_canopy at its default
+density 10-40 %; snow < 10 %; water < 10 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+PITCH_M, FOCAL_MM = 3.1e-6, 6.0
+KINDS = ("boreal", "forest_canopy", "snow", "water", "dem")
+PARAMS = {"dem": {"heights": "mpl-sample:jacksboro_fault_dem.npz"}}
+TARGETS = {
+    "boreal": {"match_rate": [0.40, 0.70], "features_per_frame_min": 500},
+    "forest_canopy": {"match_rate": [0.10, 0.40]},
+    "snow": {"match_rate": [0.0, 0.10]},
+    "water": {"match_rate": [0.0, 0.10]},
+}
+
+
+def meets(kind: str, stats: dict) -> bool | None:
+    t = TARGETS.get(kind)
+    if t is None:
+        return None
+    lo, hi = t["match_rate"]
+    ok = lo <= stats["match_rate"] <= hi
+    return bool(ok and stats["features_per_frame"] >= t.get("features_per_frame_min", 0))
+
+
+def fly(kind: str, args) -> dict:
+    from harness.renderer import Renderer, RendererSection
+    from terrains import TerrainSection, make_terrain
+    from terrains.orb_stats import FlightFeatureCounter, straight_flight
+
+    f = args.focal_px
+    texel = args.min_altitude / f  # the GSD at the lowest altitude flown (5.2 cm at 100 m)
+    terrain = make_terrain(TerrainSection(kind=kind, seed=args.seed, params=PARAMS.get(kind, {})), texel_m=texel)
+    w, h = args.width, args.height
+    K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])
+    counter = FlightFeatureCounter(K)
+    render_ms, orb_ms = [], []
+    t_start = time.perf_counter()
+    with Renderer(terrain, w, h, f, f, (w - 1) / 2, (h - 1) / 2, RendererSection(backend=args.backend)) as r:
+        for t, pose in straight_flight(terrain, args.frames, args.altitude, args.speed, args.fps):
+            t0 = time.perf_counter()
+            rgb, _ = r.render(pose, t)
+            t1 = time.perf_counter()
+            counter.add(rgb)
+            render_ms.append((t1 - t0) * 1e3)
+            orb_ms.append((time.perf_counter() - t1) * 1e3)
+        st = r.stats()
+    res = counter.result().as_dict()
+    gsd = args.altitude / f
+    res.update({
+        "texel_m": round(texel, 5), "gsd_m": round(gsd, 5), "texel_over_gsd": round(texel / gsd, 3),
+        "levels_in_view": st["levels_in_view"], "triangles_in_view": st["triangles_in_view"],
+        "render_ms_median": round(float(np.median(render_ms[1:] or render_ms)), 1),
+        "render_ms_first": round(render_ms[0], 1),
+        "tile_generation_ms_total": st["tile_generation_ms_total"], "tiles_generated": st["tiles_generated"],
+        "orb_match_ms_median": round(float(np.median(orb_ms)), 1),
+        "wall_s": round(time.perf_counter() - t_start, 1),
+        "target": TARGETS.get(kind), "meets_target": None,
+    })
+    res["meets_target"] = meets(kind, res)
+    return res
+
+
+def markdown(report: dict) -> str:
+    lines = ["| kind | features/frame | match rate (p10-p90) | RANSAC inliers/frame | texel / GSD | render ms | target | ok |",
+             "|---|---|---|---|---|---|---|---|"]
+    for kind, s in report["kinds"].items():
+        t = s["target"]
+        target = "-" if not t else f"{t['match_rate'][0]:.0%}-{t['match_rate'][1]:.0%}" + (
+            f", >= {t['features_per_frame_min']} features" if "features_per_frame_min" in t else "")
+        ok = {True: "yes", False: "NO", None: "-"}[s["meets_target"]]
+        lines.append(f"| {kind} | {s['features_per_frame']:.0f} | {s['match_rate']:.1%} "
+                     f"({s['match_rate_p10']:.1%}-{s['match_rate_p90']:.1%}) | {s['ransac_inliers_per_frame']:.0f} | "
+                     f"{100 * s['texel_m']:.2f} / {100 * s['gsd_m']:.2f} cm | {s['render_ms_median']:.0f} | {target} | {ok} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", action="store_true", help="print the report as JSON (else a Markdown table)")
+    ap.add_argument("--quick", action="store_true", help="a short run: 12 frames per kind")
+    ap.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds (default: all)")
+    ap.add_argument("--frames", type=int, help="frames per kind (default 90, --quick 12)")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--altitude", type=float, default=150.0, help="metres above the terrain")
+    ap.add_argument("--speed", type=float, default=24.0, help="ground speed, m/s")
+    ap.add_argument("--fps", type=float, default=30.0)
+    ap.add_argument("--min-altitude", type=float, default=100.0,
+                    help="the lowest altitude of the mission: texels are its GSD (default 100 m: 5.2 cm)")
+    ap.add_argument("--width", type=int, default=2028)
+    ap.add_argument("--height", type=int, default=1520)
+    ap.add_argument("--focal-px", type=float, default=FOCAL_MM * 1e-3 / PITCH_M)
+    ap.add_argument("--backend", choices=("osmesa", "egl"), default="osmesa")
+    args = ap.parse_args(argv)
+    args.frames = args.frames or (12 if args.quick else 90)
+    from harness.renderer import configure_gl_platform
+
+    configure_gl_platform(args.backend)
+    kinds = [k for k in args.kinds.split(",") if k]
+    report = {"benchmark": "terrain_features", "config": {k: v for k, v in vars(args).items() if k != "json"},
+              "machine": {"cpus": os.cpu_count(), "load_avg_start": os.getloadavg()[0]}, "kinds": {}}
+    for kind in kinds:
+        report["kinds"][kind] = fly(kind, args)
+        print(f"{kind}: {report['kinds'][kind]['match_rate']:.1%}", file=sys.stderr)
+    report["machine"]["load_avg_end"] = os.getloadavg()[0]
+    report["all_targets_met"] = all(s["meets_target"] is not False for s in report["kinds"].values())
+    print(json.dumps(report, indent=2) if args.json else markdown(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
