@@ -93,7 +93,6 @@ class NetworkHost:
         self._outstanding: dict[int, float] = {}  # frame index -> monotonic s when sent
         self._messages_sent = 0
         self._failure: NavigatorFailure | None = None
-        self._closed_by_client: str | None = None
         self.frames_sent = 0
         self.bytes_sent = 0
 

@@ -215,6 +215,8 @@ class RealtimeDelivery:
                     while (len(self._to_send) >= 2 and clock() >= self._to_send[1].due_s
                            and clock() - self._to_send[0].due_s > self.skip_behind_s):
                         skipped = self._to_send.popleft()
+                        self._bytes -= len(skipped.data)
+                        skipped.nbytes -= len(skipped.data)
                         skipped.fate, skipped.data = "skipped", None
                         stats.frames_skipped_by_harness += 1
                     slot = self._to_send.popleft()
@@ -307,6 +309,9 @@ class RealtimeDelivery:
             "delivery_lag_ms": _ms_stats(s.delivery_lag_ms), "send_ms": _ms_stats(s.send_ms),
             "round_trip_ms": _ms_stats(s.round_trip_ms), "navigator_ms": _ms_stats(s.navigator_ms),
         }
+        sent_bytes = getattr(self._host, "bytes_sent", None)
+        out["transport_mb"] = sent_bytes / 2**20 if sent_bytes is not None else None
+        out["transport_mbit_s"] = sent_bytes * 8e-6 / span_s if sent_bytes is not None and span_s > 0 else None
         out["latency_ms"] = self.latency_ms()
         latency = (sink_report or {}).get("latency") or {}
         out["sink_latency_check"] = {"measurable": latency.get("measurable"),

@@ -394,53 +394,57 @@ def _decode_image(r: _Reader) -> tuple[np.ndarray, ImageEncoding]:
     return decoded, encoding
 
 
-def _encode_payload(msg) -> bytes:
-    w = _Writer()
-    if isinstance(msg, Hello):
-        w.pack("HHBBH", msg.min_version, msg.max_version, int(msg.image_encoding), int(msg.jpeg_quality), 0)
-        w.str16(msg.client_name, "HELLO client_name")
-    elif isinstance(msg, Session):
-        w.pack("HBB", msg.version, int(msg.image_encoding), 0)
-        _write_calibration(w, msg.calibration)
-        w.str16(msg.mavlink_target, "SESSION mavlink_target")
-        w.str32(json.dumps(msg.config, allow_nan=False, separators=(",", ":")))
-    elif isinstance(msg, Ready):
-        w.str16(msg.navigator_name, "READY navigator_name")
-    elif isinstance(msg, FrameMessage):
-        f, s = msg.frame, msg.sensors
-        imu = np.asarray(s.imu, dtype=float).reshape(-1, IMU_COLUMNS)
-        w.pack("Id", int(f.index), float(f.t_s))
-        w.pack("d", float(s.baro_alt_m))
-        w.f64s(s.attitude_ned_from_body, 9, "sensors.attitude_ned_from_body")
-        w.pack("I", len(imu))
-        w.f64s(imu, imu.size, "sensors.imu")
-        w.str16(f.key, "frame.key")
-        _encode_image(w, f.image, ImageEncoding(msg.image_encoding), msg.jpeg_quality)
-    elif isinstance(msg, Result):
-        flags = 0
-        if msg.state is not None:
-            flags |= FLAG_ESTIMATE
-        if msg.odom_from_cam is not None:
-            flags |= FLAG_POSE
-        if msg.sent:
-            flags |= FLAG_SENT
-        state = NO_STATE if msg.state is None else STATE_CODES[msg.state]
-        w.pack("IBBBB", int(msg.frame_index), int(msg.status), state, flags, 0)
-        w.pack("dd", float(msg.t_s), float(msg.navigator_ms))
-        w.pack("IIQ", int(msg.reset_counter) & 0xFFFFFFFF, int(msg.num_tracked), int(msg.messages_sent))
-        w.f64s(np.full(16, np.nan) if msg.odom_from_cam is None else msg.odom_from_cam, 16, "RESULT odom_from_cam")
-        kp = np.zeros((0, 2), np.float32) if msg.keypoints_px is None else \
-            np.asarray(msg.keypoints_px, dtype="<f4").reshape(-1, 2)
-        w.pack("I", len(kp))
-        w.raw(np.ascontiguousarray(kp, dtype="<f4").tobytes())
-    elif isinstance(msg, Bye):
-        w.str16(msg.reason, "BYE reason")
-    elif isinstance(msg, ErrorMessage):
-        w.pack("H", int(msg.code))
-        w.str16(msg.text[:4000], "ERROR text")
-    else:
-        raise TypeError(f"not a frame transport message: {type(msg).__name__}")
-    return w.payload()
+def _encode_hello(w: _Writer, msg: Hello) -> None:
+    w.pack("HHBBH", msg.min_version, msg.max_version, int(msg.image_encoding), int(msg.jpeg_quality), 0)
+    w.str16(msg.client_name, "HELLO client_name")
+
+
+def _encode_session(w: _Writer, msg: Session) -> None:
+    w.pack("HBB", msg.version, int(msg.image_encoding), 0)
+    _write_calibration(w, msg.calibration)
+    w.str16(msg.mavlink_target, "SESSION mavlink_target")
+    w.str32(json.dumps(msg.config, allow_nan=False, separators=(",", ":")))
+
+
+def _encode_frame(w: _Writer, msg: FrameMessage) -> None:
+    f, s = msg.frame, msg.sensors
+    imu = np.asarray(s.imu, dtype=float).reshape(-1, IMU_COLUMNS)
+    w.pack("Id", int(f.index), float(f.t_s))
+    w.pack("d", float(s.baro_alt_m))
+    w.f64s(s.attitude_ned_from_body, 9, "sensors.attitude_ned_from_body")
+    w.pack("I", len(imu))
+    w.f64s(imu, imu.size, "sensors.imu")
+    w.str16(f.key, "frame.key")
+    _encode_image(w, f.image, ImageEncoding(msg.image_encoding), msg.jpeg_quality)
+
+
+def _encode_result(w: _Writer, msg: Result) -> None:
+    flags = (FLAG_ESTIMATE if msg.state is not None else 0) | (FLAG_POSE if msg.odom_from_cam is not None else 0) \
+        | (FLAG_SENT if msg.sent else 0)
+    state = NO_STATE if msg.state is None else STATE_CODES[msg.state]
+    w.pack("IBBBB", int(msg.frame_index), int(msg.status), state, flags, 0)
+    w.pack("dd", float(msg.t_s), float(msg.navigator_ms))
+    w.pack("IIQ", int(msg.reset_counter) & 0xFFFFFFFF, int(msg.num_tracked), int(msg.messages_sent))
+    w.f64s(np.full(16, np.nan) if msg.odom_from_cam is None else msg.odom_from_cam, 16, "RESULT odom_from_cam")
+    kp = np.zeros((0, 2)) if msg.keypoints_px is None else np.asarray(msg.keypoints_px).reshape(-1, 2)
+    w.pack("I", len(kp))
+    w.raw(np.ascontiguousarray(kp, dtype="<f4").tobytes())
+
+
+def _encode_error(w: _Writer, msg: ErrorMessage) -> None:
+    w.pack("H", int(msg.code))
+    w.str16(msg.text[:4000], "ERROR text")
+
+
+_ENCODERS = {
+    Hello: _encode_hello,
+    Session: _encode_session,
+    Ready: lambda w, msg: w.str16(msg.navigator_name, "READY navigator_name"),
+    FrameMessage: _encode_frame,
+    Result: _encode_result,
+    Bye: lambda w, msg: w.str16(msg.reason, "BYE reason"),
+    ErrorMessage: _encode_error,
+}
 
 
 def _decode_hello(r: _Reader) -> Hello:
@@ -510,7 +514,12 @@ _DECODERS = {
 
 def encode(msg: Message, version: int = PROTOCOL_VERSION) -> bytes:
     """The bytes of one message: header + payload. ValueError when a field cannot be carried."""
-    payload = _encode_payload(msg)
+    encoder = _ENCODERS.get(type(msg))
+    if encoder is None:
+        raise TypeError(f"not a frame transport message: {type(msg).__name__}")
+    w = _Writer()
+    encoder(w, msg)
+    payload = w.payload()
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise ValueError(f"{_TYPE_OF[type(msg)].name}: payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
     return HEADER.pack(MAGIC, version, int(_TYPE_OF[type(msg)]), len(payload)) + payload

@@ -97,6 +97,7 @@ def test_slowed_navigator_in_its_own_process_drops_frames_and_they_are_counted(r
     assert processed[0] == 0 and processed[-1] == n - 1  # the first frame and the newest at the end
     assert abs(s["fps_delivered"] - FPS) < 3.0 and s["render_stalls"] == 0
     assert s["frames_prerendered"] == n and s["buffer_peak_mb"] < 1.0
+    assert n * 24 * 32 * 3 < s["transport_mb"] * 2**20 < n * (24 * 32 * 3 + 400)  # raw frames + their fields
     lat = s["latency_ms"]  # exposure middle -> MAVLink arrival at the sink, real-time clock
     assert lat["n"] == s["frames_processed"]
     assert lat["mean"] >= sleep_s * 1e3 and lat["p95"] < 2000.0
