@@ -86,7 +86,8 @@ def fly(kind: str, args) -> dict:
 
 
 def markdown(report: dict) -> str:
-    lines = ["| kind | features/frame | match rate (p10-p90) | RANSAC inliers/frame | texel / GSD | render ms | target | ok |",
+    lines = ["| kind | features/frame | match rate (p10-p90) | RANSAC inliers/frame | texel / GSD | render ms "
+             "| target | ok |",
              "|---|---|---|---|---|---|---|---|"]
     for kind, s in report["kinds"].items():
         t = s["target"]
@@ -95,7 +96,8 @@ def markdown(report: dict) -> str:
         ok = {True: "yes", False: "NO", None: "-"}[s["meets_target"]]
         lines.append(f"| {kind} | {s['features_per_frame']:.0f} | {s['match_rate']:.1%} "
                      f"({s['match_rate_p10']:.1%}-{s['match_rate_p90']:.1%}) | {s['ransac_inliers_per_frame']:.0f} | "
-                     f"{100 * s['texel_m']:.2f} / {100 * s['gsd_m']:.2f} cm | {s['render_ms_median']:.0f} | {target} | {ok} |")
+                     f"{100 * s['texel_m']:.2f} / {100 * s['gsd_m']:.2f} cm | {s['render_ms_median']:.0f} | "
+                     f"{target} | {ok} |")
     return "\n".join(lines)
 
 

@@ -147,7 +147,8 @@ class Renderer:
         except HarnessError:
             raise
         except Exception as exc:  # noqa: BLE001 - any platform failure becomes one clear line
-            hint = "install libosmesa6" if config.backend == "osmesa" else "install libegl1 libegl-mesa0 libgl1-mesa-dri"
+            hint = ("install libosmesa6" if config.backend == "osmesa"
+                    else "install libegl1 libegl-mesa0 libgl1-mesa-dri")
             raise HarnessError(f"renderer: cannot create an off-screen {config.backend} OpenGL context "
                                f"({type(exc).__name__}: {exc}); {hint} (scripts/setup.sh does)") from exc
         self._offscreen._platform.make_current()

@@ -27,10 +27,14 @@ _PHASE_PERMS = ((0, 1, 2, 3), (0, 1, 3, 2), (0, 2, 1, 3), (0, 3, 1, 2), (1, 0, 2
                 (1, 2, 0, 3), (1, 3, 0, 2))
 
 
-class NoParams(BaseModel):
-    """Parameters of a kind that takes none."""
+class KindParams(BaseModel):
+    """Base of every kind's parameters: unknown keys are refused, values are immutable."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class NoParams(KindParams):
+    """Parameters of a kind that takes none."""
 
 
 @dataclass(frozen=True)

@@ -11,18 +11,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from terrains import features, noise
-from terrains.base import Sample, SampleGrid, Terrain
+from terrains.base import KindParams, Sample, SampleGrid, Terrain
 from terrains.features import Buildings, RoadNetwork, Trees
-from terrains.shading import gradients, lambert, mix, rgb, sun_vector, to_uint8
+from terrains.shading import (
+    AmbientShare, SunAzimuthDeg, SunElevationDeg, gradients, lambert, mix, rgb, sun_vector, to_uint8,
+)
 
 
-class BorealParams(BaseModel):
+class BorealParams(KindParams):
     """Parameters a scenario can set under ``terrain.params`` for ``kind: boreal``."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     relief_m: float = Field(14.0, ge=0.0, le=400.0, description="amplitude of the rolling ground, metres")
     forest_cover: float = Field(0.7, ge=0.0, le=1.0, description="share of dry land under forest stands")
@@ -35,9 +35,9 @@ class BorealParams(BaseModel):
     road_spacing_m: float = Field(420.0, ge=60.0, le=10000.0, description="mean distance between road junctions")
     road_keep: float = Field(0.65, ge=0.0, le=1.0, description="probability that two neighbouring junctions are linked")
     building_prob: float = Field(0.4, ge=0.0, le=1.0, description="probability of a farmstead at a road")
-    sun_azimuth_deg: float = Field(200.0, ge=-360.0, le=360.0, description="compass bearing of the sun")
-    sun_elevation_deg: float = Field(35.0, ge=3.0, le=90.0, description="sun elevation above the horizon")
-    ambient: float = Field(0.35, ge=0.0, le=1.0, description="share of diffuse sky light (shadow brightness)")
+    sun_azimuth_deg: SunAzimuthDeg = 200.0
+    sun_elevation_deg: SunElevationDeg = 35.0
+    ambient: AmbientShare = 0.35
     dry_origin_radius_m: float = Field(500.0, ge=0.0, le=1e5, description="no lake or bog within this distance "
                                        "of the world origin (the launch site is on dry land)")
 

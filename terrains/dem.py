@@ -23,20 +23,20 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
 from terrains import noise
-from terrains.base import Sample, SampleGrid, Terrain
-from terrains.shading import gradients, lambert, rgb, sun_vector, to_uint8
+from terrains.base import KindParams, Sample, SampleGrid, Terrain
+from terrains.shading import (
+    AmbientShare, SunAzimuthDeg, SunElevationDeg, gradients, lambert, rgb, sun_vector, to_uint8,
+)
 
 EARTH_M_PER_DEG_LAT = 110_574.0
 EARTH_M_PER_DEG_LON_EQ = 111_320.0
 
 
-class DemParams(BaseModel):
+class DemParams(KindParams):
     """Parameters for ``kind: dem``."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     heights: str = Field(description="height raster: .tif/.npy/.npz/.png path, or 'mpl-sample:NAME'")
     heights_key: str = Field("elevation", description="array name inside an .npz")
@@ -50,9 +50,9 @@ class DemParams(BaseModel):
         None, description="orthophoto pixel size; default: stretched over the DEM's extent")
     origin: Literal["center", "south_west"] = Field("center", description="where world (0, 0) sits on the DEM")
     detail: float = Field(0.25, ge=0.0, le=1.0, description="contrast of procedural detail below source resolution")
-    sun_azimuth_deg: float = Field(315.0, ge=-360.0, le=360.0, description="hillshade sun (no orthophoto)")
-    sun_elevation_deg: float = Field(45.0, ge=3.0, le=90.0)
-    ambient: float = Field(0.35, ge=0.0, le=1.0)
+    sun_azimuth_deg: SunAzimuthDeg = 315.0  # the hillshade (no orthophoto)
+    sun_elevation_deg: SunElevationDeg = 45.0
+    ambient: AmbientShare = 0.35
 
     @field_validator("m_per_px", "ortho_m_per_px")
     @classmethod

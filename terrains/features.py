@@ -51,7 +51,8 @@ class Trees:
         return Trees(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Trees)})
 
 
-def cells_over(bounds_m: tuple[float, float, float, float], cell_m: float, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+def cells_over(bounds_m: tuple[float, float, float, float], cell_m: float,
+               margin_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Integer cell indices (k,), (k,) of a cell_m lattice overlapping the bounds grown by margin_m."""
     x0, y0, x1, y1 = bounds_m
     cx = np.arange(math.floor((x0 - margin_m) / cell_m), math.floor((x1 + margin_m) / cell_m) + 1, dtype=np.int64)

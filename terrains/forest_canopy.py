@@ -12,18 +12,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from terrains import features, noise
-from terrains.base import Sample, SampleGrid, Terrain
+from terrains.base import KindParams, Sample, SampleGrid, Terrain
 from terrains.features import Trees
-from terrains.shading import gradients, lambert, mix, rgb, sun_vector, to_uint8
+from terrains.shading import (
+    AmbientShare, SunAzimuthDeg, SunElevationDeg, gradients, lambert, mix, rgb, sun_vector, to_uint8,
+)
 
 
-class ForestCanopyParams(BaseModel):
+class ForestCanopyParams(KindParams):
     """Parameters for ``kind: forest_canopy``."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     density: float = Field(0.9, ge=0.0, le=1.0, description="share of lattice cells holding a crown")
     homogeneity: float = Field(0.7, ge=0.0, le=1.0, description="1: identical crowns in colour, size and height")
@@ -31,9 +31,9 @@ class ForestCanopyParams(BaseModel):
     canopy_height_m: float = Field(24.0, gt=0.0, le=80.0, description="mean height of the canopy top")
     relief_m: float = Field(25.0, ge=0.0, le=500.0, description="amplitude of the ground under the canopy")
     haze: float = Field(0.35, ge=0.0, le=0.9, description="aerial-perspective veil (lowers contrast)")
-    sun_azimuth_deg: float = Field(160.0, ge=-360.0, le=360.0)
-    sun_elevation_deg: float = Field(58.0, ge=3.0, le=90.0)
-    ambient: float = Field(0.62, ge=0.0, le=1.0, description="share of diffuse light (overcast, humid air)")
+    sun_azimuth_deg: SunAzimuthDeg = 160.0
+    sun_elevation_deg: SunElevationDeg = 58.0
+    ambient: AmbientShare = 0.62  # overcast, humid air
     wind_mps: float = Field(2.5, ge=0.0, le=25.0, description="wind: leaves flutter, so fine crown texture "
                             "changes between frames (0 = still air)")
 

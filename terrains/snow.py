@@ -10,27 +10,28 @@ the glitter changes between animation phases, like a moving camera sees it chang
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from terrains import features, noise
-from terrains.base import Sample, SampleGrid, Terrain
+from terrains.base import KindParams, Sample, SampleGrid, Terrain
 from terrains.features import RoadNetwork, Trees
-from terrains.shading import gradients, lambert, mix, rgb, shadow_offset_per_m, sun_vector, to_uint8
+from terrains.shading import (
+    AmbientShare, SunAzimuthDeg, SunElevationDeg, gradients, lambert, mix, rgb, shadow_offset_per_m,
+    sun_vector, to_uint8,
+)
 
 
-class SnowParams(BaseModel):
+class SnowParams(KindParams):
     """Parameters for ``kind: snow``."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     relief_m: float = Field(8.0, ge=0.0, le=400.0, description="amplitude of the ground under the snow")
     drift_contrast: float = Field(0.3, ge=0.0, le=1.0, description="height of the wind drifts (0 = flat)")
     tree_density: float = Field(0.015, ge=0.0, le=1.0, description="share of 8 m cells holding a tree")
     track_spacing_m: float = Field(500.0, ge=50.0, le=20000.0, description="mean spacing of ski/snowmobile tracks")
     glitter: float = Field(0.6, ge=0.0, le=1.0, description="density of ice-crystal sparkles")
-    sun_azimuth_deg: float = Field(180.0, ge=-360.0, le=360.0)
-    sun_elevation_deg: float = Field(14.0, ge=3.0, le=90.0)
-    ambient: float = Field(0.6, ge=0.0, le=1.0, description="share of diffuse sky light (snow is lit by the sky)")
+    sun_azimuth_deg: SunAzimuthDeg = 180.0
+    sun_elevation_deg: SunElevationDeg = 14.0
+    ambient: AmbientShare = 0.6  # snow is lit by the sky
 
 
 SNOW = rgb(0.80, 0.82, 0.85)

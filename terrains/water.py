@@ -9,18 +9,16 @@ boreal land (this project's ``boreal`` kind, same seed) to the north: the only p
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from terrains import noise
-from terrains.base import Sample, SampleGrid, Terrain
+from terrains.base import KindParams, Sample, SampleGrid, Terrain
 from terrains.boreal import BorealParams, BorealTerrain
 from terrains.shading import mix, rgb, to_uint8
 
 
-class WaterParams(BaseModel):
+class WaterParams(KindParams):
     """Parameters for ``kind: water``."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     wind_mps: float = Field(4.0, ge=0.0, le=25.0, description="wind speed: ripple strength and glint count")
     glint_density: float = Field(0.5, ge=0.0, le=1.0, description="share of the possible sun glints shown")
