@@ -205,9 +205,8 @@ class ReferenceVO:
         # Metric scale: the ground straight below the reference camera is baro_alt_m below it.
         cam_from_ned = (ref_sensors.attitude_ned_from_body @ self._calib.body_from_cam[:3, :3]).T
         down_cam = cam_from_ned @ np.array([0.0, 0.0, 1.0])
-        depth_down = xyz[good] @ down_cam
-        height_vo = float(np.median(depth_down))
-        if not np.isfinite(height_vo) or height_vo <= 0 or ref_sensors.baro_alt_m <= 1.0:
+        height_vo = self._ground_height(xyz[good], x_ref[inl][good], down_cam)
+        if height_vo is None or ref_sensors.baro_alt_m <= 1.0:
             return None
         scale = ref_sensors.baro_alt_m / height_vo
         ref_from_cur = se3_inverse(cur_from_ref)
@@ -216,6 +215,36 @@ class ReferenceVO:
         idx = np.flatnonzero(inl)[good]
         inlier[idx] = True
         return ref_from_cur, xyz[good] * scale, inlier
+
+    def _ground_height(self, xyz_cam: np.ndarray, xy_px: np.ndarray, down_cam: np.ndarray) -> float | None:
+        """Height of the camera above the ground at its nadir, in the units of ``xyz_cam`` (K, 3) points
+        of the camera frame seen at (K, 2) pixels; down_cam: (3,) gravity in the camera frame.
+
+        Features lie on tree crowns and roofs as much as on the ground, so the median depth would
+        measure the height above the canopy (13 % short over 16 m trees at 120 m). The ground is
+        the deepest surface: in each cell of a 4 x 3 image grid the deepest fifth of the points are
+        ground candidates, and a plane through them (least squares, slope allowed) gives the depth
+        below the camera."""
+        depth = xyz_cam @ down_cam
+        w, h = self._calib.width_px, self._calib.height_px
+        cell = (np.clip((xy_px[:, 0] * 4 / w).astype(int), 0, 3) * 3
+                + np.clip((xy_px[:, 1] * 3 / h).astype(int), 0, 2))
+        ground = np.zeros(len(depth), bool)
+        for c in np.unique(cell):
+            in_cell = cell == c
+            if in_cell.sum() >= 8:
+                ground |= in_cell & (depth >= np.percentile(depth[in_cell], 80))
+        if ground.sum() < 10:
+            return None
+        # Horizontal axes of the camera frame (perpendicular to gravity) for the plane's slope.
+        e1 = np.cross(down_cam, [0.0, 0.0, 1.0] if abs(down_cam[2]) < 0.9 else [1.0, 0.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(down_cam, e1)
+        p = xyz_cam[ground]
+        A = np.column_stack([np.ones(len(p)), p @ e1, p @ e2])
+        coef, *_ = np.linalg.lstsq(A, depth[ground], rcond=None)
+        height = float(coef[0])  # the plane's depth straight below the camera
+        return height if np.isfinite(height) and height > 0 else None
 
     def _triangulate(self, a_from_odom: np.ndarray, b_from_odom: np.ndarray, xa: np.ndarray, xb: np.ndarray):
         """Triangulate (M, 2) pixel pairs seen by cameras a and b (poses given as cam_from_odom).
