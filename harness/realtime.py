@@ -289,6 +289,9 @@ class RealtimeDelivery:
                 self._stop = True
                 self._cond.notify_all()
             self._pacer.join(10.0)
+            close = getattr(self._frames, "close", None)
+            if close is not None:  # stop the frame source's own work (a prefetch thread) before it is closed
+                close()
 
     def summary(self, sink_report: dict | None = None) -> dict:
         """The run's real-time figures for report.json's run.realtime (JSON-serialisable). With the

@@ -46,6 +46,8 @@ DEFAULT_PORT = 5780
 DEFAULT_JPEG_QUALITY = 90
 #: IMU columns: t_s, gyro x y z (rad/s), accel x y z (m/s^2), body FRD
 IMU_COLUMNS = 7
+#: the largest RESULT info JSON sent (larger is replaced by a note)
+MAX_INFO_BYTES = 64 * 1024
 
 
 class MsgType(enum.IntEnum):
@@ -173,6 +175,7 @@ class Result:
     reset_counter, num_tracked: as in Estimate. keypoints_px: (K, 2) float32 pixels of the tracked
     features, or None. sent: the bridge sent MAVLink for this frame; messages_sent: the bridge's
     running count of MAVLink messages; navigator_ms: wall time of Navigator.process, ms.
+    info: the estimate's ``info`` as JSON (events, scalars; what JSON cannot hold becomes a string or null).
     """
 
     frame_index: int
@@ -186,6 +189,7 @@ class Result:
     sent: bool = False
     messages_sent: int = 0
     navigator_ms: float = 0.0
+    info: dict = field(default_factory=dict)
 
     @classmethod
     def from_estimate(cls, frame_index: int, estimate: Estimate | None, t_s: float, sent: bool,
@@ -196,7 +200,8 @@ class Result:
                        navigator_ms=navigator_ms)
         kp = None if estimate.keypoints_px is None else np.asarray(estimate.keypoints_px, dtype=np.float32).reshape(-1, 2)
         return cls(frame_index, ResultStatus.PROCESSED, float(estimate.t_s), estimate.state, estimate.odom_from_cam,
-                   int(estimate.reset_counter), int(estimate.num_tracked), kp, sent, messages_sent, navigator_ms)
+                   int(estimate.reset_counter), int(estimate.num_tracked), kp, sent, messages_sent, navigator_ms,
+                   json_safe(estimate.info or {}))
 
     @classmethod
     def dropped(cls, frame_index: int, t_s: float, messages_sent: int) -> "Result":
@@ -209,7 +214,7 @@ class Result:
             return None
         return Estimate(t_s=self.t_s, state=self.state, odom_from_cam=self.odom_from_cam,
                         reset_counter=self.reset_counter, num_tracked=self.num_tracked,
-                        keypoints_px=self.keypoints_px)
+                        keypoints_px=self.keypoints_px, info=dict(self.info))
 
 
 @dataclass(frozen=True)
@@ -429,6 +434,10 @@ def _encode_result(w: _Writer, msg: Result) -> None:
     kp = np.zeros((0, 2)) if msg.keypoints_px is None else np.asarray(msg.keypoints_px).reshape(-1, 2)
     w.pack("I", len(kp))
     w.raw(np.ascontiguousarray(kp, dtype="<f4").tobytes())
+    info = json.dumps(json_safe(msg.info), allow_nan=False, separators=(",", ":")) if msg.info else ""
+    if len(info) > MAX_INFO_BYTES:
+        info = json.dumps({"info_dropped": f"{len(info)} bytes of JSON, more than {MAX_INFO_BYTES}"})
+    w.str32(info)
 
 
 def _encode_error(w: _Writer, msg: ErrorMessage) -> None:
@@ -458,14 +467,36 @@ def _decode_session(r: _Reader) -> Session:
     encoding = r.code(ImageEncoding, enc, "image encoding")
     calibration = _read_calibration(r)
     target = r.str16("mavlink_target")
-    text = r.str32("config")
+    return Session(calibration, target, _json_object(r.str32("config"), "SESSION: config"), version, encoding)
+
+
+def _json_object(text: str, what: str) -> dict:
+    """A JSON object from its text ("" = {}); ProtocolError otherwise."""
     try:
-        config = json.loads(text) if text else {}
+        value = json.loads(text) if text else {}
     except json.JSONDecodeError as exc:
-        raise ProtocolError(f"SESSION: config is not JSON ({exc.msg} at character {exc.pos})") from None
-    if not isinstance(config, dict):
-        raise ProtocolError(f"SESSION: config must be a JSON object, got {type(config).__name__}")
-    return Session(calibration, target, config, version, encoding)
+        raise ProtocolError(f"{what} is not JSON ({exc.msg} at character {exc.pos})") from None
+    if not isinstance(value, dict):
+        raise ProtocolError(f"{what} must be a JSON object, got {type(value).__name__}")
+    return value
+
+
+def json_safe(value):
+    """``value`` with what strict JSON cannot hold replaced: numpy scalars and arrays -> numbers and
+    lists, NaN/inf -> None, anything else unknown -> its str()."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    return str(value)
 
 
 def _decode_frame(r: _Reader) -> FrameMessage:
@@ -488,6 +519,7 @@ def _decode_result(r: _Reader) -> Result:
     pose = r.f64s(16, "odom_from_cam").reshape(4, 4)
     (n_kp,) = r.unpack("I", "keypoint count")
     kp = np.frombuffer(r.take(8 * n_kp, "keypoints"), dtype="<f4").astype(np.float32).reshape(n_kp, 2)
+    info = _json_object(r.str32("info"), "RESULT: info")
     state = None
     if flags & FLAG_ESTIMATE:
         if state_code not in _STATES:
@@ -496,7 +528,7 @@ def _decode_result(r: _Reader) -> Result:
         state = _STATES[state_code]
     return Result(int(index), status, float(t_s), state, pose if flags & FLAG_POSE else None, int(reset_counter),
                   int(num_tracked), kp if flags & FLAG_ESTIMATE else None, bool(flags & FLAG_SENT),
-                  int(messages_sent), float(navigator_ms))
+                  int(messages_sent), float(navigator_ms), info)
 
 
 _DECODERS = {

@@ -256,8 +256,9 @@ def test_full_small_run_through_a_frame_client_child(tmp_path):
 def test_failed_client_still_writes_the_report(tmp_path):
     from harness.runner import run_scenario
 
+    # exits on the last frame: the frame source has nothing left to render when the run stops
     scenario = _tiny_scenario(tmp_path, {"kind": SCRIPTED, "isolation": "network", "params": {"exit_at": 5}})
-    result = run_scenario(scenario, tmp_path / "run", max_frames=20, progress=False)
+    result = run_scenario(scenario, tmp_path / "run", max_frames=6, progress=False)
     assert result.exit_code == 1
     report = json.loads((tmp_path / "run" / "report.json").read_text())
     failure = report["run"]["navigator_failure"]

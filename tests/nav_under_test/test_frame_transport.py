@@ -115,6 +115,14 @@ def test_result_round_trip_processed_none_and_dropped():
     lost = ft.decode(ft.encode(ft.Result.from_estimate(11, no_pose, 0.6, False, 42, 2.0)))
     assert lost.state == TrackingState.LOST and lost.odom_from_cam is None
 
+    info = {"events": ["loop closure", "new map 1"], "scalars": {"scale_m_per_unit": np.float32(0.5)},
+            "map": np.int64(1), "ratio": float("nan"), "pts": np.array([1.0, 2.0]), "obj": TrackingState.OK}
+    with_info = Estimate(t_s=0.7, state=TrackingState.OK, odom_from_cam=None, info=info)
+    back = ft.decode(ft.encode(ft.Result.from_estimate(13, with_info, 0.7, False, 42, 2.0)))
+    assert back.info == {"events": ["loop closure", "new map 1"], "scalars": {"scale_m_per_unit": 0.5}, "map": 1,
+                         "ratio": None, "pts": [1.0, 2.0], "obj": "TrackingState.OK"}
+    assert back.estimate().info["events"] == ["loop closure", "new map 1"]
+
     dropped = ft.decode(ft.encode(ft.Result.dropped(12, 0.4, 43)))
     assert dropped.status == ft.ResultStatus.DROPPED and dropped.estimate() is None and dropped.messages_sent == 43
 
@@ -153,6 +161,7 @@ def test_payload_offsets_are_the_documented_ones():
     assert struct.unpack_from("<ddIIQ", result, 8) == (0.25, 12.5, 3, 2, 42)
     assert struct.unpack_from("<16d", result, 40) == tuple(_estimate().odom_from_cam.ravel())
     assert struct.unpack_from("<I4f", result, 168) == (2, 10.5, 20.25, 30.0, 40.0)
+    assert struct.unpack_from("<I", result, 188) == (0,) and len(result) == 192  # no info: an empty str32
 
     hello = ft.encode(ft.Hello("n", 1, 2, ft.ImageEncoding.JPEG, 80))[ft.HEADER_BYTES:]
     assert struct.unpack_from("<HHBBHH", hello, 0) == (1, 2, 1, 80, 0, 1) and hello[10:] == b"n"
