@@ -66,6 +66,11 @@ ROOFS = np.array([[0.55, 0.16, 0.12], [0.22, 0.22, 0.24], [0.45, 0.36, 0.28], [0
 
 ROAD_HALF_M = 2.6
 TREE_CELL_M = 3.0
+OPEN_TREES = 0.06       # solitary trees on open land, relative to stand_density
+BOULDER_CELL_M = 6.0
+BOULDERS = 0.18         # share of boulder cells holding one
+ROCK = rgb(0.56, 0.55, 0.52)
+HEATHER = rgb(0.38, 0.32, 0.24)
 #: above this texel size crowns are no longer drawn one by one but as a canopy layer (colour, height)
 TREE_DETAIL_MAX_M = 0.35
 CUT_CELL_M = 300.0
@@ -73,7 +78,7 @@ YARD_M = 26.0
 
 # salts: one per independent random field
 S_LAND, S_WET, S_FOREST, S_TYPE, S_PINE, S_AGE, S_MICRO, S_PATCH, S_DETAIL, S_GRAIN = range(1, 11)
-S_TREES, S_ROADS, S_SITES, S_CUTS, S_BUILD = range(20, 25)
+S_TREES, S_ROADS, S_SITES, S_CUTS, S_BUILD, S_BOULDERS = range(20, 26)
 
 
 class BorealTerrain(Terrain):
@@ -185,6 +190,7 @@ class BorealTerrain(Terrain):
         bog = (f["land"] + 0.6 * f["wet"]) < self.q_bog
         cut = self._cuts_mask(x, y)
         prob = np.float32(p.stand_density) * forest
+        prob = np.maximum(prob, np.float32(OPEN_TREES * p.stand_density) * (np.float32(1.0) - forest))
         prob = np.where(bog, np.float32(0.12 * p.stand_density), prob)
         prob = np.where(cut, np.float32(0.10), prob)
         present = (u[2] < prob) & ~lake
@@ -197,7 +203,9 @@ class BorealTerrain(Terrain):
         pine = conifer & ((f["land"] * 2.0 + f["wet"]) > 0.0)
         age = np.clip(0.75 + 1.2 * f["age"], 0.35, 1.2).astype(np.float32)
         small = bog | cut
-        size = np.where(small, np.float32(0.35), age) * (np.float32(0.8) + np.float32(0.4) * u[4])
+        solitary = forest < np.float32(0.5)  # pines and junipers on open land
+        size = np.where(small, np.float32(0.35), np.where(solitary, np.float32(0.6), age))
+        size = size * (np.float32(0.8) + np.float32(0.4) * u[4])
         radius = np.where(conifer, np.where(pine, 1.6, 1.3), 2.1).astype(np.float32) * size
         height = np.float32(p.tree_height_m) * size * np.where(conifer, np.float32(1.0), np.float32(0.85))
         depth = np.where(conifer, np.where(pine, 0.45, 0.75), 0.5).astype(np.float32)
@@ -207,8 +215,26 @@ class BorealTerrain(Terrain):
         tint[:, 0] *= np.float32(0.9) + np.float32(0.2) * u[6]
         trees = Trees(x, y, radius.astype(np.float32), height.astype(np.float32), depth, cone,
                       (base * tint).astype(np.float32))
-        trees = trees.select(present)
+        trees = Trees.concat([trees.select(present), self._boulders(bounds, segs)])
         return trees.select(trees.radius_m > np.float32(0.6 * spacing_m))
+
+    def _boulders(self, bounds, segs) -> Trees:
+        """Glacial boulders (grey domes 0.4-1.3 m across, up to 1.2 m high) on dry land, drawn like crowns."""
+        cx, cy = features.cells_over(bounds, BOULDER_CELL_M, 2.0)
+        u = features.cell_uniforms(cx, cy, self.seed, S_BOULDERS, 6).astype(np.float64)
+        x = (cx + 0.1 + 0.8 * u[0]) * BOULDER_CELL_M
+        y = (cy + 0.1 + 0.8 * u[1]) * BOULDER_CELL_M
+        f = self._raw_points(x, y)
+        wet = (f["land"] + 0.6 * f["wet"]) < self.q_bog + 0.02
+        present = (u[2] < np.float32(BOULDERS)) & ~wet
+        if len(segs):
+            present &= features.distance_points_to_segments(x, y, segs) > ROAD_HALF_M + 1.5
+        n = len(x)
+        radius = (0.2 + 0.45 * u[3] * u[3] + 0.2 * u[4]).astype(np.float32)
+        colour = (ROCK * (np.float32(0.85) + np.float32(0.3) * u[5].astype(np.float32))[:, None]).astype(np.float32)
+        rocks = Trees(x, y, radius, (radius * np.float32(0.9)).astype(np.float32), np.full(n, 1.0, np.float32),
+                      np.zeros(n, np.float32), colour)
+        return rocks.select(present)
 
     def _buildings(self, bounds) -> tuple[Buildings, np.ndarray]:
         """Buildings by the roads near the bounds, and (k, 2) yard centres (clear of trees)."""
@@ -243,7 +269,11 @@ class BorealTerrain(Terrain):
         pine_floor = conifer & ((land * 2.0 + wet) > 0.0)
         floor = np.where(pine_floor[..., None], mix(LICHEN, HEATH, noise.ramp(patch, -0.2, 0.3)),
                          np.where(conifer[..., None], MOSS, GRASS))
-        albedo = mix(mix(HEATH, GRASS, noise.ramp(wet + 0.3 * patch, -0.1, 0.2)), floor, in_forest)
+        # open land: a mosaic of heather, lichen, grass and bare patches with sharp-ish edges
+        heath = mix(HEATH, GRASS, noise.ramp(wet + 0.3 * patch, -0.1, 0.2))
+        heath = mix(heath, HEATHER, noise.ramp(patch, 0.18, 0.26))
+        heath = mix(heath, LICHEN, noise.ramp(-patch, 0.22, 0.30))
+        albedo = mix(heath, floor, in_forest)
         albedo = mix(albedo, mix(SOIL, GRASS, noise.ramp(patch, 0.0, 0.5)), cut)
         bog = (land + np.float32(0.6) * wet) < np.float32(self.q_bog)
         bog_col = mix(BOG, BOG_RED, noise.ramp(patch, 0.15, 0.45))
