@@ -173,10 +173,11 @@ class CameraModel:
 
     @cached_property
     def _rays_xy_n(self) -> np.ndarray:
-        """(H, W, 2) undistorted normalised coordinates of every delivered pixel (computed once)."""
+        """(H, W, 2) float32 undistorted normalised coordinates of every delivered pixel (computed once,
+        in float64; float32 keeps them to ~2e-4 px)."""
         uu, vv = np.meshgrid(np.arange(self.width_px, dtype=float), np.arange(self.height_px, dtype=float))
         xy = self.pixels_to_rays_xy_n(np.column_stack([uu.ravel(), vv.ravel()]))
-        return xy.reshape(self.height_px, self.width_px, 2)
+        return xy.reshape(self.height_px, self.width_px, 2).astype(np.float32)
 
     @cached_property
     def _reprojector(self) -> camera_shutter.Reprojector:

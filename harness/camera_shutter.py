@@ -101,8 +101,8 @@ class Reprojector:
         k = np.asarray(canvas_matrix, dtype=float)
         self.canvas_matrix = k
         # static map: where each delivered pixel samples the canvas with no motion
-        self.static_x = (k[0, 0] * rays_xy_n[..., 0] + k[0, 2]).astype(np.float32)
-        self.static_y = (k[1, 1] * rays_xy_n[..., 1] + k[1, 2]).astype(np.float32)
+        self.static_x = (k[0, 0] * rays_xy_n[..., 0].astype(np.float64) + k[0, 2]).astype(np.float32)
+        self.static_y = (k[1, 1] * rays_xy_n[..., 1].astype(np.float64) + k[1, 2]).astype(np.float32)
         g = int(grid_px)
         self.grid = g
         self.grid_cols = -(-self.width // g)
