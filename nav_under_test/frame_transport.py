@@ -201,7 +201,7 @@ class Result:
         kp = None if estimate.keypoints_px is None else np.asarray(estimate.keypoints_px, dtype=np.float32).reshape(-1, 2)
         return cls(frame_index, ResultStatus.PROCESSED, float(estimate.t_s), estimate.state, estimate.odom_from_cam,
                    int(estimate.reset_counter), int(estimate.num_tracked), kp, sent, messages_sent, navigator_ms,
-                   json_safe(estimate.info or {}))
+                   _plain_json(estimate.info or {}))
 
     @classmethod
     def dropped(cls, frame_index: int, t_s: float, messages_sent: int) -> "Result":
@@ -434,7 +434,7 @@ def _encode_result(w: _Writer, msg: Result) -> None:
     kp = np.zeros((0, 2)) if msg.keypoints_px is None else np.asarray(msg.keypoints_px).reshape(-1, 2)
     w.pack("I", len(kp))
     w.raw(np.ascontiguousarray(kp, dtype="<f4").tobytes())
-    info = json.dumps(json_safe(msg.info), allow_nan=False, separators=(",", ":")) if msg.info else ""
+    info = json.dumps(_plain_json(msg.info), allow_nan=False, separators=(",", ":")) if msg.info else ""
     if len(info) > MAX_INFO_BYTES:
         info = json.dumps({"info_dropped": f"{len(info)} bytes of JSON, more than {MAX_INFO_BYTES}"})
     w.str32(info)
@@ -481,15 +481,16 @@ def _json_object(text: str, what: str) -> dict:
     return value
 
 
-def json_safe(value):
+def _plain_json(value):
     """``value`` with what strict JSON cannot hold replaced: numpy scalars and arrays -> numbers and
-    lists, NaN/inf -> None, anything else unknown -> its str()."""
+    lists, NaN/inf -> None, anything else unknown -> its str(). (Unlike the reports' json_safe, no
+    "NaN" strings: a C++ client reads plain values; and no harness import in the client's module.)"""
     if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
+        return {str(k): _plain_json(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
+        return [_plain_json(v) for v in value]
     if isinstance(value, np.ndarray):
-        return json_safe(value.tolist())
+        return _plain_json(value.tolist())
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float):
