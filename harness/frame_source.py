@@ -79,6 +79,7 @@ class FrameSource:
         self._body_from_cam = body_from_cam
         effects = scenario.camera.effects
         self._need_depth = bool(effects.rolling_shutter.enabled or effects.motion_blur.enabled)
+        self._workers: list = []  # (thread, stop event, queue) of running prefetchers
 
     def __len__(self) -> int:
         return len(self.schedule.t_exposure_s)
@@ -144,6 +145,7 @@ class FrameSource:
                 q.put(exc)
 
         worker = threading.Thread(target=produce, name="frame-source", daemon=True)
+        self._workers.append((worker, stop_event, q))
         worker.start()
         try:
             while True:
@@ -154,13 +156,18 @@ class FrameSource:
                     raise item
                 yield item
         finally:
-            stop_event.set()
-            while worker.is_alive():
-                try:
-                    q.get(timeout=0.1)
-                except queue.Empty:
-                    pass
-            worker.join()
+            self._stop_worker(worker, stop_event, q)
+
+    def _stop_worker(self, worker: threading.Thread, stop_event: threading.Event, q: queue.Queue) -> None:
+        stop_event.set()
+        while worker.is_alive():
+            try:
+                q.get(timeout=0.1)
+            except queue.Empty:
+                pass
+        worker.join()
+        if (worker, stop_event, q) in self._workers:
+            self._workers.remove((worker, stop_event, q))
 
     def _frames(self, start: int, stop: int | None) -> Iterator[SimFrame]:
         sched = self.schedule
@@ -179,4 +186,8 @@ class FrameSource:
             t_prev = t_exp
 
     def close(self) -> None:
+        """Stop any prefetching worker (a frames() generator a caller left unfinished, e.g. after a
+        navigator failure) before the renderer's OpenGL context goes away, then release the renderer."""
+        for worker in list(self._workers):
+            self._stop_worker(*worker)
         self.renderer.close()

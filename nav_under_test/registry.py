@@ -17,6 +17,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 #: name -> "module:Class"
 NAVIGATORS: dict[str, str] = {
     "reference_vo": "nav_under_test.reference_vo:ReferenceVO",
+    "faulty": "nav_under_test.faults:FaultyNavigator",
+    "orbslam3": "nav_under_test.orbslam3:OrbSlam3", "external": "nav_under_test.external:ExternalOffline",
 }
 
 
