@@ -62,6 +62,7 @@ class InProcessHost:
         self.log_path = Path(log_path)
         self._navigator = None
         self._bridge = None
+        self._messages_sent = 0
 
     def start(self, calibration: CameraCalibration) -> None:
         try:
@@ -89,9 +90,13 @@ class InProcessHost:
 
     @property
     def messages_sent(self) -> int:
-        return self._bridge.messages_sent if self._bridge is not None else 0
+        """MAVLink messages the bridge has sent (kept after close)."""
+        if self._bridge is not None:
+            self._messages_sent = self._bridge.messages_sent
+        return self._messages_sent
 
     def close(self) -> None:
+        self.messages_sent  # noqa: B018 - keep the count before the bridge goes
         for part in (self._navigator, self._bridge):
             if part is not None:
                 try:
