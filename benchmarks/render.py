@@ -167,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rss-width", type=int, default=1014)
     ap.add_argument("--rss-height", type=int, default=760)
     ap.add_argument("--rss-focal-px", type=float, default=F / 2)
-    ap.add_argument("--no-rss", action="store_true")
+    ap.add_argument("--no-rss", action="store_true", help="skip the memory flights")
+    ap.add_argument("--rss-only", action="store_true", help="only the memory flights")
     args = ap.parse_args(argv)
     frames = args.frames or (8 if args.quick else 30)
     from harness.renderer import configure_gl_platform
@@ -176,11 +177,13 @@ def main(argv: list[str] | None = None) -> int:
     report: dict = {"benchmark": "render", "config": {k: v for k, v in vars(args).items() if k != "json"},
                     "resolution": [W, H], "machine": {"cpus": os.cpu_count(), "load_avg_start": os.getloadavg()[0],
                                                       "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS")}}
-    report["naive_baseline"] = bench_naive(frames, args)
-    print(f"naive: {report['naive_baseline']['fps_stock_render']} fps", file=sys.stderr)
     report["kinds"] = {}
-    base = report["naive_baseline"]["fps_stock_render"]
-    for kind in [k for k in args.kinds.split(",") if k]:
+    kinds = [] if args.rss_only else [k for k in args.kinds.split(",") if k]
+    if kinds:
+        report["naive_baseline"] = bench_naive(frames, args)
+        print(f"naive: {report['naive_baseline']['fps_stock_render']} fps", file=sys.stderr)
+        base = report["naive_baseline"]["fps_stock_render"]
+    for kind in kinds:
         res = bench_kind(kind, frames, args)
         res["colour_fps_vs_naive"] = round(res["fps_colour"] / base, 3)
         res["stock_fps_vs_naive"] = round(res["fps_stock_render"] / base, 3)
@@ -197,15 +200,15 @@ def main(argv: list[str] | None = None) -> int:
     report["machine"]["self_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     if args.json:
         print(json.dumps(report, indent=2))
-    else:
+    elif kinds:
         print(f"naive baseline (stock render, 4096^2 on 256^2): {base} fps")
         print("| kind | colour fps | colour+depth fps | stock fps | vs naive | tile gen ms/frame | triangles |")
         print("|---|---|---|---|---|---|---|")
         for k, v in report["kinds"].items():
             print(f"| {k} | {v['fps_colour']} | {v['fps_colour_depth']} | {v['fps_stock_render']} | "
                   f"{v['colour_fps_vs_naive']:.2f} | {v['tile_generation_ms_per_frame']} | {v['triangles_in_view']} |")
-        if "rss" in report:
-            print(json.dumps(report["rss"]))
+    if not args.json and "rss" in report:
+        print(json.dumps(report["rss"]))
     return 0
 
 

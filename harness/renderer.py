@@ -44,7 +44,9 @@ class RendererSection(BaseModel):
     egl_device: int | None = Field(None, ge=0, description="EGL device index (EGL_DEVICE_ID) when several exist")
     lod_bias: float = Field(1.0, ge=0.25, le=16.0, description="multiplies the GSD a tile's texel may reach; "
                             ">1 picks coarser tiles")
-    max_resident_tiles: int = Field(192, ge=16, le=4096, description="tiles kept on the GPU (memory bound)")
+    max_resident_tiles: int = Field(192, ge=16, le=4096, description="at most this many tile textures stay on "
+                                    "the GPU (~2 MB each; a dynamic kind's tile counts one per phase); the cache "
+                                    "holds about twice the largest view, at least 32 tiles, within this bound")
     max_tiles_in_view: int = Field(400, ge=16, le=4096, description="cap on the tiles one view may draw")
     mipmap_filter: Literal["trilinear", "nearest_level"] = Field(
         "trilinear", description="texture minification: trilinear, or bilinear within the nearest mip level")

@@ -215,7 +215,9 @@ class TileStreamer:
 
         self._pyrender = pyrender
         self.terrain, self.scene, self.selector = terrain, scene, selector
-        self.max_resident = int(max_resident)
+        # the budget counts textures: a dynamic kind's tile holds one per animation phase
+        self.max_resident = max(16, int(max_resident) // max(1, terrain.n_phases))
+        self._peak_visible = 0
         self.factory = TileMeshFactory(terrain.tile_texels, terrain.tile_quads)
         min_filter = gl.GL_LINEAR_MIPMAP_LINEAR if mipmap_filter == "trilinear" else gl.GL_LINEAR_MIPMAP_NEAREST
         self._sampler = pyrender.Sampler(magFilter=gl.GL_LINEAR, minFilter=min_filter,
@@ -262,7 +264,11 @@ class TileStreamer:
             else:
                 triangles += res.triangles
                 levels[key.level] = levels.get(key.level, 0) + 1
-        while len(self.resident) > self.max_resident:
+        # keep about twice the largest view (revisits and turns hit the cache), never more than the
+        # budget: a cache that fills within the first kilometre keeps memory flat after it
+        self._peak_visible = max(self._peak_visible, len(wanted))
+        target = min(self.max_resident, max(32, 2 * self._peak_visible))
+        while len(self.resident) > target:
             key, res = next(iter(self.resident.items()))
             if res.last_used == self._frame:
                 break  # everything left is in view

@@ -132,7 +132,7 @@ def boreal_renderer():
     from terrains import TerrainSection, make_terrain
 
     t = make_terrain(TerrainSection(kind="boreal", seed=7), texel_m=0.2)
-    with Renderer(t, 507, 380, 484.0, 484.0, 253.0, 189.5, RendererSection(max_resident_tiles=24)) as r:
+    with Renderer(t, 507, 380, 484.0, 484.0, 253.0, 189.5, RendererSection()) as r:
         yield r
 
 
@@ -148,17 +148,19 @@ def test_fast_path_equals_pyrender_stock_render(boreal_renderer):
     assert boreal_renderer.render(pose)[1] is None
 
 
-def test_streaming_stays_bounded_and_reports(boreal_renderer):
-    r = boreal_renderer
-    for i in range(40):  # 2 km east in 50 m steps
-        pose = look_at(np.array([50.0 * i, 0.0, 150.0]), np.array([50.0 * i, 0.001, 0.0]))
-        r.render(pose)
-        assert r.stats()["tiles_resident"] <= max(24, r.stats()["tiles_visible"])
-    st = r.stats()
+def test_streaming_stays_bounded_and_reports():
+    from terrains import TerrainSection, make_terrain
+
+    t = make_terrain(TerrainSection(kind="boreal", seed=7), texel_m=0.6)
+    with Renderer(t, 320, 240, 300.0, 300.0, 159.5, 119.5, RendererSection(max_resident_tiles=16)) as r:
+        for i in range(40):  # 3 km east in 75 m steps
+            pose = look_at(np.array([75.0 * i, 0.0, 150.0]), np.array([75.0 * i, 0.001, 0.0]))
+            r.render(pose)
+            assert r.stats()["tiles_resident"] <= max(16, r.stats()["tiles_visible"])
+        st = r.stats()
     assert st["tiles_evicted"] > 0 and st["tiles_generated"] > st["tiles_resident"]
     assert 0 < st["triangles_in_view"] <= 150_000 and st["tile_generation_ms_total"] > 0
-    assert "llvmpipe" in st["gl_renderer"].lower() or st["gl_renderer"]
-    assert json.dumps(st)
+    assert st["gl_renderer"] and st["gl_version"] and json.dumps(st)
 
 
 def test_dynamic_terrain_changes_between_timestamps():
