@@ -33,7 +33,6 @@ beside ``--out`` and renamed, so an interrupted export leaves no half dataset.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import functools
 import hashlib
@@ -48,6 +47,7 @@ from typing import Callable, Iterator
 import cv2
 import numpy as np
 
+from harness.cache_files import cache_root, file_lock
 from harness.errors import HarnessError
 from harness.frame_source import FrameSource, SimFrame
 from harness.poses import StampedPoses
@@ -63,15 +63,6 @@ IMU_HEADER = ("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z 
 
 
 # ----------------------------------------------------------------------------------- frame cache
-
-
-def cache_root() -> Path:
-    """$VO_HARNESS_CACHE, else $XDG_CACHE_HOME/vo-harness, else ~/.cache/vo-harness."""
-    root = os.environ.get("VO_HARNESS_CACHE")
-    if root:
-        return Path(root)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "vo-harness"
 
 
 @functools.lru_cache(maxsize=1)
@@ -95,19 +86,6 @@ def scenario_hash(scenario: Scenario) -> str:
     relevant = {k: data[k] for k in ("seed", "terrain", "trajectory", "camera", "sensors", "renderer")}
     blob = json.dumps({"scenario": relevant, "code": render_code_hash()}, sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:20]
-
-
-@contextlib.contextmanager
-def _lock(path: Path):
-    import fcntl
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:
@@ -148,7 +126,7 @@ class FrameCache:
         """Make the cache hold frames 0 .. n_frames - 1 (render them, in order, if it does not)."""
         if self.frames_cached() >= n_frames:
             return self.folder
-        with _lock(self.folder.parent / f".{self.key}.lock"):
+        with file_lock(self.folder.parent / f".{self.key}.lock"):
             if self.frames_cached() >= n_frames:
                 return self.folder
             tmp = self.folder.with_name(f"{self.key}.tmp-{os.getpid()}")
@@ -190,7 +168,8 @@ class CachedFrameSource(FrameSource):
                  cache_dir: Path | None = None):
         super().__init__(scenario)
         self.cache = FrameCache(scenario, cache_dir)
-        n = len(self) if max_frames is None else min(len(self), int(max_frames))
+        n_all = len(self.schedule)
+        n = n_all if max_frames is None else min(n_all, int(max_frames))
         self.cache.ensure(n, progress=progress)
         self.frames_available = self.cache.frames_cached()
 
@@ -200,7 +179,7 @@ class CachedFrameSource(FrameSource):
         from nav_under_test.interface import Frame
 
         sched = self.schedule
-        stop = len(self) if stop is None else min(stop, len(self))
+        stop = len(sched) if stop is None else min(stop, len(sched))
         if stop > self.frames_available:
             self.cache.ensure(stop)
             self.frames_available = self.cache.frames_cached()
@@ -292,9 +271,12 @@ def _sensor_yaml_imu(imu) -> str:
             f"accelerometer_random_walk: {imu.accelerometer_random_walk:.17g}\n")
 
 
-def _imu_rows(source: FrameSource, t_first_s: float, t_last_s: float) -> np.ndarray:
-    """(K, 7) every IMU sample from one frame period before the first frame to the last frame."""
-    return source.sensors.imu_samples(t_first_s - 1.0 / source.calibration.fps, t_last_s)
+def _imu_rows(source: FrameSource, rows: list) -> np.ndarray:
+    """(K, 7) every IMU sample from one frame period before the first frame to the last frame
+    (t_s, gyro rad/s, specific force m/s^2, body FRD); (0, 7) without an IMU."""
+    if not source.scenario.sensors.imu.enabled:
+        return np.zeros((0, 7))
+    return source.sensors.imu_samples(rows[0].t_stamp_s - 1.0 / source.calibration.fps, rows[-1].t_stamp_s)
 
 
 def _euroc_names(w: _Writer, sim: SimFrame) -> str:
@@ -310,7 +292,7 @@ def _euroc_finish(w: _Writer, rows: list[FrameRow], gt: StampedPoses) -> dict:
     (root / "mav0/cam0/sensor.yaml").write_text(_sensor_yaml_cam(src.calibration))
     (root / "timestamps.txt").write_text("".join(f"{r.t_ns}\n" for r in rows))
     imu_cfg = src.scenario.sensors.imu
-    imu = _imu_rows(src, rows[0].t_stamp_s, rows[-1].t_stamp_s) if imu_cfg.enabled else np.zeros((0, 7))
+    imu = _imu_rows(src, rows)
     (root / "mav0/imu0").mkdir(parents=True, exist_ok=True)
     (root / "mav0/imu0/data.csv").write_text(IMU_HEADER + "\n" + "".join(
         f"{_ns(r[0])}," + ",".join(f"{v:.17g}" for v in r[1:]) + "\n" for r in imu))
@@ -335,8 +317,7 @@ def _tum_finish(w: _Writer, rows: list[FrameRow], gt: StampedPoses) -> dict:
     (root / "rgb.txt").write_text("# color images\n# file: vo-harness dataset\n# timestamp filename\n" + "".join(
         f"{r.t_stamp_s:.6f} {r.file}\n" for r in rows))
     write_tum(root / "groundtruth.txt", gt)
-    imu_cfg = src.scenario.sensors.imu
-    imu = _imu_rows(src, rows[0].t_stamp_s, rows[-1].t_stamp_s) if imu_cfg.enabled else np.zeros((0, 7))
+    imu = _imu_rows(src, rows)
     (root / "imu.txt").write_text("# t_s gx gy gz [rad/s] ax ay az [m/s^2], body FRD\n" + "".join(
         " ".join(f"{v:.9f}" if i == 0 else f"{v:.17g}" for i, v in enumerate(r)) + "\n" for r in imu))
     return {"times_file": "rgb.txt", "imu_samples": int(len(imu)),

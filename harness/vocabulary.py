@@ -25,8 +25,8 @@ shipped scenarios') through harness.frame_source.FrameSource, so the frames are 
 delivers (renderer and camera effects), and extracts ORB-SLAM-style features
 (nav_under_test.orb_features: 2000 / 1.15 / 8 levels / FAST 15,7).
 
-Cache: ``cached_vocabulary()`` keys the file by a SHA-256 of (training set, parameters, code version:
-this file's source and VOCAB_CODE_VERSION) under ``$VO_HARNESS_CACHE/vocab`` (default
+Cache: ``cached_vocabulary()`` keys the file by a SHA-256 of (training set, parameters, code version
+VOCAB_CODE_VERSION) under ``$VO_HARNESS_CACHE/vocab`` (default
 ``~/.cache/vo-harness/vocab``), trained once under a file lock and renamed into place, so CI trains
 it once per version. The terrain code is deliberately not part of the key (a vocabulary is generic;
 ``harness vocab train --force`` retrains). ``resolve_vocabulary()`` picks the file a run uses: an
@@ -36,7 +36,6 @@ never called.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import math
@@ -48,9 +47,10 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from harness.cache_files import cache_root, file_lock, write_text_atomic
 from harness.errors import HarnessError
 
-#: bump when the trained output changes for the same inputs (the source hash covers edits anyway)
+#: part of the cache key: bump whenever a change of this module changes the trained output
 VOCAB_CODE_VERSION = 1
 SCORING_TYPES = ("L1_NORM", "L2_NORM", "CHI_SQUARE", "KL", "BHATTACHARYYA", "DOT_PRODUCT")
 WEIGHTING_TYPES = ("TF_IDF", "TF", "IDF", "BINARY")
@@ -155,15 +155,7 @@ class Vocabulary:
 
     def write(self, path: str | Path) -> Path:
         """Write the text file atomically (temporary name, then rename)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:
-            tmp.write_text(self.to_text())
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
-        return path
+        return write_text_atomic(Path(path), self.to_text())
 
     @classmethod
     def read(cls, path: str | Path) -> "Vocabulary":
@@ -533,21 +525,16 @@ def training_descriptors(ts: TrainingSet, progress: bool = False) -> tuple[np.nd
 
 
 def cache_dir() -> Path:
-    """Where harness-trained vocabularies live: $VO_HARNESS_CACHE/vocab, else
-    $XDG_CACHE_HOME/vo-harness/vocab, else ~/.cache/vo-harness/vocab."""
-    root = os.environ.get("VO_HARNESS_CACHE")
-    if root:
-        return Path(root) / "vocab"
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "vo-harness" / "vocab"
+    """Where harness-trained vocabularies live: harness.cache_files.cache_root() / "vocab"
+    (~/.cache/vo-harness/vocab unless $VO_HARNESS_CACHE or $XDG_CACHE_HOME say otherwise)."""
+    return cache_root() / "vocab"
 
 
 def cache_key(ts: TrainingSet, params: VocabularyParams) -> str:
-    """SHA-256 (first 16 hex digits) of the training set, the parameters and the code version."""
-    source = Path(__file__).read_bytes()
+    """SHA-256 (first 16 hex digits) of the training set, the parameters and the code version
+    (VOCAB_CODE_VERSION: bumped whenever the trained output changes for the same inputs)."""
     blob = json.dumps({"training": ts.model_dump(mode="json"), "params": params.model_dump(mode="json"),
-                       "code_version": VOCAB_CODE_VERSION, "source_sha256": hashlib.sha256(source).hexdigest()},
-                      sort_keys=True).encode()
+                       "code_version": VOCAB_CODE_VERSION}, sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
@@ -559,19 +546,6 @@ class TrainedVocabulary:
     path: Path
     meta: dict
     trained: bool
-
-
-@contextlib.contextmanager
-def _file_lock(path: Path):
-    import fcntl
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def train_to_file(path: str | Path, ts: TrainingSet = TrainingSet(), params: VocabularyParams = VocabularyParams(),
@@ -594,10 +568,7 @@ def train_to_file(path: str | Path, ts: TrainingSet = TrainingSet(), params: Voc
             "seconds": {"frames_and_orb": t1 - t0, "kmeans": t2 - t1, "write": t3 - t2},
             "training": ts.model_dump(mode="json"), "params": params.model_dump(mode="json"),
             "code_version": VOCAB_CODE_VERSION}
-    side = path.with_name(path.name + ".json")
-    tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(meta, indent=2) + "\n")
-    os.replace(tmp, side)
+    write_text_atomic(path.with_name(path.name + ".json"), json.dumps(meta, indent=2) + "\n")
     return meta
 
 
@@ -609,7 +580,7 @@ def cached_vocabulary(ts: TrainingSet = TrainingSet(), params: VocabularyParams 
     folder = cache_dir()
     path = folder / f"orbvoc-k{params.k}L{params.depth}-{key}.txt"
     side = path.with_name(path.name + ".json")
-    with _file_lock(folder / f".{key}.lock"):
+    with file_lock(folder / f".{key}.lock"):
         if not force and path.is_file() and side.is_file():
             return TrainedVocabulary(path, json.loads(side.read_text()), False)
         meta = train_to_file(path, ts, params, progress=progress)
