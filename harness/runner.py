@@ -98,15 +98,17 @@ def gate_plan(scenario: Scenario, scenario_path: Path | None, gate_file: Path | 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path | None = None,
                  gate_file: Path | None = None, max_frames: int | None = None, progress: bool = True,
-                 realtime: bool = False) -> RunResult:
+                 realtime: bool = False, source_factory=FrameSource) -> RunResult:
     """Fly ``scenario`` and write every output into ``out_dir``. Raises HarnessError on bad input
     (before anything runs); a navigator failure or a failed gate is a result, not an exception.
-    realtime: deliver frames at the camera rate to a navigator in its own process (harness/realtime.py)."""
+    realtime: deliver frames at the camera rate to a navigator in its own process (harness/realtime.py).
+    source_factory: builds the frame source from the scenario (harness.dataset.CachedFrameSource takes
+    the frames from the frame cache, so several runs over one scenario render it once)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plan = gate_plan(scenario, scenario_path, gate_file)
     wall0 = time.perf_counter()
-    source = FrameSource(scenario)
+    source = source_factory(scenario)
     n_frames = len(source) if max_frames is None else min(len(source), int(max_frames))
     calibration = source.calibration
     versions = software_versions(source.gl_renderer, source.gl_version)
@@ -122,6 +124,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
         recording.log_gt_path(source.camera_path_m())
     states: Counter = Counter()
     per_frame: list[dict] = []
+    navigator_events: list[dict] = []
     failure: NavigatorFailure | None = None
     interrupted = False
     frames_done = 0
@@ -149,11 +152,13 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
                 recording.log_frame(sim.frame.index, sim.t_exposure_s, sim.world_from_cam, sim.frame.image,
                                     est.keypoints_px if est is not None else None, state,
                                     {"tracked_features": est.num_tracked if est is not None else 0,
-                                     "render_ms": sim.render_ms, "navigator_ms": navigator_ms})
+                                     "render_ms": sim.render_ms, "navigator_ms": navigator_ms,
+                                     **_info_scalars(est)})
                 if est is not None and est.reset_counter != last_reset:
                     recording.log_event(sim.frame.index, sim.t_exposure_s,
                                         f"navigator reset (reset_counter {est.reset_counter})", "WARN")
                     last_reset = est.reset_counter
+            _record_navigator_events(est, sim, recording, navigator_events)
             if bar is not None:
                 bar.set_postfix_str(state, refresh=False)
                 bar.update(1)
@@ -189,8 +194,12 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
         "navigator_failure": failure.to_dict() if failure else None, "interrupted": interrupted,
         "renderer": source.renderer.stats(),
         "realtime": steps.summary(sink_report) if realtime and steps is not None else None,
+        "navigator_events": navigator_events[:MAX_NAVIGATOR_EVENTS],
+        "navigator_events_total": len(navigator_events),
     }
     extra = _extra_metrics(run_info, sink_report, score)
+    if score_sim3 is not None:  # how well a navigator's metric scale held: 1 = exactly metric
+        extra["sim3_scale"] = score_sim3["alignment"]["scale"]
     metrics = flatten_metrics(score or {}, extra)
     gate = evaluate_gate(plan.criteria, metrics, profile=plan.name)
     passed = gate.passed and failure is None and not interrupted
@@ -263,3 +272,24 @@ def _log_alignment(recording: Recording, gt: StampedPoses, est: StampedPoses, op
     gi = pairs.association.gt_index
     error_m = np.linalg.norm(pairs.est_xyz - pairs.gt_xyz, axis=1)
     recording.log_aligned(gi, pairs.gt_t, pairs.est_xyz, error_m)
+
+
+# ---- the navigator's own per-frame info (Estimate.info): events and scalars ----------------------------
+#: at most this many navigator events are kept in report.json (run.navigator_events)
+MAX_NAVIGATOR_EVENTS = 1000
+
+
+def _info_scalars(est) -> dict:
+    """Estimate.info["scalars"] (name -> number, e.g. ORB-SLAM3's scale_m_per_unit) for the recording's
+    /metrics/<name> time series."""
+    scalars = (est.info or {}).get("scalars") if est is not None else None
+    return {str(k): float(v) for k, v in (scalars or {}).items() if isinstance(v, (int, float))}
+
+
+def _record_navigator_events(est, sim, recording, events: list) -> None:
+    """Estimate.info["events"] (short strings: loop closures, new maps, IMU initialisation) onto the
+    recording's /events timeline and into report.json's run.navigator_events."""
+    for text in ((est.info or {}).get("events") or ()) if est is not None else ():
+        events.append({"index": sim.frame.index, "t_s": sim.t_exposure_s, "text": str(text)})
+        if recording is not None:
+            recording.log_event(sim.frame.index, sim.t_exposure_s, f"navigator: {text}", "INFO")
