@@ -1,0 +1,101 @@
+"""The paper's experiment with real ORB-SLAM3: the stepped-altitude VTOL mission under NL / GS / LR.
+
+    .venv/bin/python benchmarks/paper_experiment.py --json [--scenario FILE] [--out DIR] [--navigator KIND]
+
+Flies ``scenarios/vtol_stepped_altitude_orbslam3.yaml`` (the short variant; the full
+``vtol_stepped_altitude.yaml`` takes hours on two cores) through harness.protocol_runs.run_protocols:
+the full mission once (GS: global Sim(3), sliced; LR: each altitude segment re-aligned with its own
+Sim(3)) and each altitude leg on its own with ORB-SLAM3 restarted (NL), all scored from what the
+MAVLink sink received. Prints one JSON object: per altitude the frames, the 3-D position RMSE under
+NL / GS / LR beside the paper's (Table/Fig. 7), the geodesic rotation RMSE, each run's tracking and
+Sim(3) scale (how well the barometric metric scale held: 1 = metres), and the wall and CPU times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+#: the paper's segment-level 3-D position RMSE, metres (No-Loop, Global Slice, Local Re-Sim(3))
+PAPER_M = {"100m": {"NL": 22.95, "GS": 5.32, "LR": 4.00}, "150m": {"NL": 10.80, "GS": 14.17, "LR": 8.26},
+           "200m": {"NL": 7.59, "GS": 5.52, "LR": 3.94}, "250m": {"NL": 5.49, "GS": 5.66, "LR": 3.92}}
+#: the paper's geodesic rotation RMSE, degrees (Table 1)
+PAPER_DEG = {"100m": {"NL": 3.25, "GS": 2.19, "LR": 2.66}, "150m": {"NL": 2.19, "GS": 2.31, "LR": 2.06},
+             "200m": {"NL": 2.4, "GS": 2.14, "LR": 2.41}, "250m": {"NL": 2.29, "GS": 2.0, "LR": 2.0}}
+
+
+def _cell(block: dict | None, key: str):
+    return None if not block or block.get(key) is None else round(float(block[key]), 3)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "vtol_stepped_altitude_orbslam3.yaml")
+    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "paper_experiment")
+    ap.add_argument("--navigator", default=None, help="navigator kind (default: the scenario's, orbslam3)")
+    ap.add_argument("--no-nl", action="store_true", help="fly only the full mission (GS, LR)")
+    ap.add_argument("--json", action="store_true", help="print the JSON object (default: a Markdown table)")
+    args = ap.parse_args()
+
+    from harness.protocol_runs import run_protocols
+    from harness.scenario import load_scenario
+
+    overrides = {"navigator": {"kind": args.navigator, "params": {}}} if args.navigator else None
+    scenario = load_scenario(args.scenario, overrides)
+    wall0, cpu0 = time.perf_counter(), os.times()
+    result = run_protocols(scenario, args.out, nl=not args.no_nl)
+    cpu1 = os.times()
+    rows = []
+    for seg in result.table.get("segments", []):
+        name = seg["name"]
+        rows.append({
+            "altitude": name, "frames": seg["frames"],
+            "ate_rmse_m": {p: _cell(seg.get(p), "ate_rmse_m") for p in ("NL", "GS", "LR")},
+            "rot_rmse_deg": {p: _cell(seg.get(p), "rot_rmse_deg") for p in ("NL", "GS", "LR")},
+            "lr_scale": _cell(seg.get("LR"), "scale"), "nl_scale": _cell(seg.get("NL"), "scale"),
+            "nl_coverage": _cell(seg.get("NL"), "coverage"),
+            "paper_ate_rmse_m": PAPER_M.get(name), "paper_rot_rmse_deg": PAPER_DEG.get(name),
+            "nl_run": result.nl_reports.get(name),
+        })
+    full = result.full_report
+    out = {
+        "benchmark": "paper_experiment", "scenario": str(args.scenario), "out": str(args.out),
+        "navigator": scenario.navigator.kind, "camera": {"mode": scenario.camera.mode, "lens_mm": scenario.camera.lens_mm,
+                                                         "fps": scenario.camera.fps,
+                                                         "render_scale": scenario.camera.render_scale},
+        "rows": rows,
+        "full_run": {"frames": full["run"]["frames_run"], "states": full["run"]["states"],
+                     "distance_m": full["run"]["distance_m"], "navigator_failure": full["run"]["navigator_failure"],
+                     "sim3_ate_m": (full.get("score_sim3") or {}).get("ape_trans", {}).get("rmse"),
+                     "sim3_scale": full.get("metrics", {}).get("sim3_scale"),
+                     "navigator_ms": full["run"]["navigator_ms"], "events": full["run"].get("navigator_events", [])[:50]},
+        "wall_s": time.perf_counter() - wall0,
+        "cpu_s": (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system) + (cpu1.children_user - cpu0.children_user)
+        + (cpu1.children_system - cpu0.children_system),
+        "load_avg_1m": os.getloadavg()[0], "cpus": os.cpu_count(),
+        "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+    if args.json:
+        print(json.dumps(out, indent=2, default=float))
+        return 0
+    lines = ["| altitude | frames | NL (m) | GS (m) | LR (m) | paper NL | paper GS | paper LR |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in sorted(rows, key=lambda r: float(r["altitude"].rstrip("m"))):
+        a, p = r["ate_rmse_m"], r["paper_ate_rmse_m"] or {}
+        lines.append(f"| {r['altitude']} | {r['frames']} | " + " | ".join(
+            "–" if a[k] is None else f"{a[k]:.2f}" for k in ("NL", "GS", "LR")) + " | " + " | ".join(
+            f"{p.get(k, float('nan')):.2f}" for k in ("NL", "GS", "LR")) + " |")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
