@@ -45,6 +45,7 @@ class SegmentFrameSource(CachedFrameSource):
         t = self.schedule.t_exposure_s
         idx = np.flatnonzero((t >= t_lo_s) & (t <= t_hi_s))
         if len(idx) < 2:
+            self.close()
             raise ValueError(f"segment [{t_lo_s:g}, {t_hi_s:g}] s holds {len(idx)} frames")
         self.first, self.stop = int(idx[0]), int(idx[-1]) + 1
 
