@@ -171,8 +171,10 @@ class OrbSlam3:
         imu = None
         if self._inertial:
             imu = np.asarray(sensors.imu, dtype=np.float64).reshape(-1, 7)
+            keep = imu[:, 0] <= frame.t_s  # (previous frame's stamp, this frame's stamp], as ORB-SLAM3 wants
             if self._last_t is not None:
-                imu = imu[(imu[:, 0] > self._last_t) & (imu[:, 0] <= frame.t_s)]
+                keep &= imu[:, 0] > self._last_t
+            imu = imu[keep]
         result = self._slam.track_monocular(np.ascontiguousarray(gray), float(frame.t_s), imu=imu)
         self._last_t = float(frame.t_s)
         raw_state = result.state.name
