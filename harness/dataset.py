@@ -129,6 +129,7 @@ class FrameCache:
         with file_lock(self.folder.parent / f".{self.key}.lock"):
             if self.frames_cached() >= n_frames:
                 return self.folder
+            self._remove_stale()
             tmp = self.folder.with_name(f"{self.key}.tmp-{os.getpid()}")
             shutil.rmtree(tmp, ignore_errors=True)
             tmp.mkdir(parents=True)
@@ -157,6 +158,18 @@ class FrameCache:
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
         return self.folder
+
+
+    def _remove_stale(self) -> None:
+        """Delete what a killed render of this entry left (its process is gone): never a valid entry,
+        only disk."""
+        for tmp in self.folder.parent.glob(f"{self.key}.tmp-*"):
+            try:
+                os.kill(int(tmp.name.rsplit("-", 1)[1]), 0)
+            except (ValueError, ProcessLookupError):
+                shutil.rmtree(tmp, ignore_errors=True)
+            except PermissionError:
+                pass
 
 
 class CachedFrameSource(FrameSource):

@@ -19,10 +19,14 @@ from harness.scenario import load_scenario
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture()
-def cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("VO_HARNESS_CACHE", str(tmp_path / "cache"))
-    return tmp_path / "cache"
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """One frame cache for the module: each scenario is rendered once."""
+    mp = pytest.MonkeyPatch()
+    folder = tmp_path_factory.mktemp("cache")
+    mp.setenv("VO_HARNESS_CACHE", str(folder))
+    yield folder
+    mp.undo()
 
 
 def _scenario(**camera):
