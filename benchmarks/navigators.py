@@ -11,8 +11,9 @@ what the MAVLink sink received. Prints one JSON object with, per kind and naviga
 - coverage: matched poses / frames; init_s: time of the first pose after the first frame;
 - ate_sim3_m / ate_se3_m: ATE RMSE after a Sim(3) / SE(3) fit of the whole run (SE(3) shows the
   metric scale's error too); sim3_scale: 1 = the estimate was in metres;
-- drift_m_per_min: the end-point error after an SE(3) fit of the first 10 % of the matched poses,
-  per minute of flight (how far it walks off), metres per minute;
+- drift_m_per_min: the mean translation error of the motion over one second (RPE with an SE(3) fit,
+  30 frames), times 60: how fast the estimate walks off, metres per minute (the runs are too short
+  for end-point drift);
 - ms_per_frame: the navigator's wall time per frame (mean, p95), with the machine's load (two
   shared cores: ORB-SLAM3's mapping thread competes with the renderer and with other work);
 - states, reset count (navigator events), and any navigator failure.
@@ -54,29 +55,38 @@ def scenario_for(kind: str, duration_s: float, render_scale: float, lens_mm: flo
     }
 
 
-def _drift_per_min(gt, est) -> float | None:
+def _drift_per_min(gt, est, fps: float) -> float | None:
+    """Mean translation error of the motion over one second (RPE, SE(3)-aligned, delta = fps frames),
+    times 60: how fast the estimate walks off, metres per minute (for runs too short for end points)."""
     from harness.scoring import ScoreOptions, evaluate
 
     try:
-        n = max(10, int(0.1 * len(est)))
-        s = evaluate(gt, est, ScoreOptions(align="se3", align_frames="first", n_align=n, min_coverage=0.0, force=True))
+        s = evaluate(gt, est, ScoreOptions(align="se3", rpe_delta=int(round(fps)), rpe_unit="frames",
+                                           min_coverage=0.0, force=True))
     except (ValueError, ArithmeticError):
         return None
-    minutes = (est.t_s[-1] - est.t_s[0]) / 60.0
-    return s["final"]["ape_trans_m"] / minutes if minutes > 0 else None
+    mean = (s.get("rpe_trans") or {}).get("mean")
+    return None if mean is None else 60.0 * mean
 
 
 def fly(kind: str, navigator: str, scenario_data: dict, out: Path) -> dict:
+    """Run ``navigator`` on the kind's cached frames into ``out`` and summarise it."""
     from harness.dataset import CachedFrameSource
     from harness.runner import run_scenario
     from harness.scenario import parse_scenario
-    from harness.trajectory_files import read_tum
 
     data = dict(scenario_data, navigator={"kind": navigator})
     scenario = parse_scenario(data, f"<benchmark {kind}>")
     t0 = time.perf_counter()
-    result = run_scenario(scenario, out, progress=False, source_factory=CachedFrameSource)
-    r = result.report
+    run_scenario(scenario, out, progress=False, source_factory=CachedFrameSource)
+    return {**summarise(out), "wall_s": time.perf_counter() - t0, "load_avg_1m": os.getloadavg()[0]}
+
+
+def summarise(out: Path) -> dict:
+    """The benchmark's numbers from a run directory (report.json, gt.tum, est.tum)."""
+    from harness.trajectory_files import read_tum
+
+    r = json.loads((out / "report.json").read_text())
     run, score, sim3 = r["run"], r.get("score") or {}, r.get("score_sim3") or {}
     gt = read_tum(out / "gt.tum")
     est_text = (out / "est.tum").read_text().strip().splitlines()
@@ -88,11 +98,10 @@ def fly(kind: str, navigator: str, scenario_data: dict, out: Path) -> dict:
         "ate_sim3_m": (sim3.get("ape_trans") or {}).get("rmse"),
         "ate_se3_m": (score.get("ape_trans") or {}).get("rmse"),
         "sim3_scale": (sim3.get("alignment") or {}).get("scale"),
-        "drift_m_per_min": _drift_per_min(gt, est) if est is not None and len(est) >= 20 else None,
+        "drift_m_per_min": _drift_per_min(gt, est, 30.0) if est is not None and len(est) >= 40 else None,
         "ms_per_frame": {"mean": run["navigator_ms"]["mean"], "p95": run["navigator_ms"]["p95"]},
         "states": run["states"], "events": run.get("navigator_events_total", 0),
         "navigator_failure": run["navigator_failure"], "distance_m": run["distance_m"],
-        "wall_s": time.perf_counter() - t0, "load_avg_1m": os.getloadavg()[0],
     }
 
 
@@ -105,6 +114,8 @@ def main() -> int:
     ap.add_argument("--lens-mm", type=float, default=3.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "bench_navigators")
+    ap.add_argument("--rescore", action="store_true",
+                    help="summarise the run directories already under --out instead of flying")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     from harness.dataset import CachedFrameSource
@@ -115,11 +126,13 @@ def main() -> int:
     for kind in [k for k in args.kinds.split(",") if k]:
         data = scenario_for(kind, args.duration_s, args.render_scale, args.lens_mm, args.seed)
         t0 = time.perf_counter()
-        CachedFrameSource(parse_scenario(data, f"<benchmark {kind}>")).close()  # render once, into the cache
-        results[kind] = {"render_s": time.perf_counter() - t0}
+        if not args.rescore:
+            CachedFrameSource(parse_scenario(data, f"<benchmark {kind}>")).close()  # render once, into the cache
+        results[kind] = {"render_s": None if args.rescore else time.perf_counter() - t0}
         for nav in [n for n in args.navigators.split(",") if n]:
             try:
-                results[kind][nav] = fly(kind, nav, data, args.out / kind / nav)
+                run_dir = args.out / kind / nav
+                results[kind][nav] = summarise(run_dir) if args.rescore else fly(kind, nav, data, run_dir)
             except Exception as exc:  # noqa: BLE001 - one kind's trouble must not lose the others
                 results[kind][nav] = {"error": f"{type(exc).__name__}: {exc}"}
             print(f"[navigators] {kind} {nav}: {json.dumps(results[kind][nav], default=float)[:300]}",
