@@ -11,7 +11,7 @@ the texel size against the GSD, and render milliseconds per frame.
     python benchmarks/terrain_features.py --quick --json    # 12 frames per kind
 
 Targets (the issue's): boreal 40-70 % with >= 500 features per frame; forest_canopy at its default
-density 10-40 %; snow < 10 %; water < 10 %.
+density 10-40 %, and below 10 % when dense and homogeneous; snow < 10 %; water < 10 %.
 """
 
 from __future__ import annotations
@@ -28,11 +28,21 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 PITCH_M, FOCAL_MM = 3.1e-6, 6.0
-KINDS = ("boreal", "forest_canopy", "snow", "water", "dem")
-PARAMS = {"dem": {"heights": "mpl-sample:jacksboro_fault_dem.npz"}}
+#: rows of the table: name -> (kind, params). The two canopy variants show what the parameters do.
+ROWS = {
+    "boreal": ("boreal", {}),
+    "forest_canopy": ("forest_canopy", {}),
+    "forest_canopy dense+homogeneous": ("forest_canopy", {"density": 1.0, "homogeneity": 1.0}),
+    "forest_canopy still air": ("forest_canopy", {"wind_mps": 0.0}),
+    "snow": ("snow", {}),
+    "water": ("water", {}),
+    "dem": ("dem", {"heights": "mpl-sample:jacksboro_fault_dem.npz"}),
+}
+KINDS = tuple(ROWS)
 TARGETS = {
     "boreal": {"match_rate": [0.40, 0.70], "features_per_frame_min": 500},
     "forest_canopy": {"match_rate": [0.10, 0.40]},
+    "forest_canopy dense+homogeneous": {"match_rate": [0.0, 0.10]},
     "snow": {"match_rate": [0.0, 0.10]},
     "water": {"match_rate": [0.0, 0.10]},
 }
@@ -47,14 +57,15 @@ def meets(kind: str, stats: dict) -> bool | None:
     return bool(ok and stats["features_per_frame"] >= t.get("features_per_frame_min", 0))
 
 
-def fly(kind: str, args) -> dict:
+def fly(row: str, args) -> dict:
     from harness.renderer import Renderer, RendererSection
     from terrains import TerrainSection, make_terrain
     from terrains.orb_stats import FlightFeatureCounter, straight_flight
 
     f = args.focal_px
     texel = args.min_altitude / f  # the GSD at the lowest altitude flown (5.2 cm at 100 m)
-    terrain = make_terrain(TerrainSection(kind=kind, seed=args.seed, params=PARAMS.get(kind, {})), texel_m=texel)
+    kind, params = ROWS[row]
+    terrain = make_terrain(TerrainSection(kind=kind, seed=args.seed, params=params), texel_m=texel)
     w, h = args.width, args.height
     K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])
     counter = FlightFeatureCounter(K)
@@ -79,9 +90,9 @@ def fly(kind: str, args) -> dict:
         "tile_generation_ms_total": st["tile_generation_ms_total"], "tiles_generated": st["tiles_generated"],
         "orb_match_ms_median": round(float(np.median(orb_ms)), 1),
         "wall_s": round(time.perf_counter() - t_start, 1),
-        "target": TARGETS.get(kind), "meets_target": None,
+        "kind": kind, "params": params, "target": TARGETS.get(row), "meets_target": None,
     })
-    res["meets_target"] = meets(kind, res)
+    res["meets_target"] = meets(row, res)
     return res
 
 
@@ -105,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true", help="print the report as JSON (else a Markdown table)")
     ap.add_argument("--quick", action="store_true", help="a short run: 12 frames per kind")
-    ap.add_argument("--kinds", default=",".join(KINDS), help="comma-separated kinds (default: all)")
+    ap.add_argument("--kinds", default=",".join(KINDS),
+                    help=f"comma-separated rows (default: all of {', '.join(KINDS)})")
     ap.add_argument("--frames", type=int, help="frames per kind (default 90, --quick 12)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--altitude", type=float, default=150.0, help="metres above the terrain")
@@ -123,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
 
     configure_gl_platform(args.backend)
     kinds = [k for k in args.kinds.split(",") if k]
+    unknown = [k for k in kinds if k not in ROWS]
+    if unknown:
+        ap.error(f"--kinds: unknown rows {unknown}; known: {', '.join(ROWS)}")
     report = {"benchmark": "terrain_features", "config": {k: v for k, v in vars(args).items() if k != "json"},
               "machine": {"cpus": os.cpu_count(), "load_avg_start": os.getloadavg()[0]}, "kinds": {}}
     for kind in kinds:

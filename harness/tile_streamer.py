@@ -136,6 +136,27 @@ class TileSelector:
         return Selection(leaves, visited)
 
 
+def _trim_heap() -> None:
+    """Give freed heap memory back to the OS (glibc ``malloc_trim``; a no-op elsewhere).
+
+    Tile generation allocates and frees tens of MB of temporaries per tile; without this glibc keeps
+    the freed pages and RSS creeps up over a long flight even though the tile cache is bounded."""
+    global _LIBC
+    if _LIBC is None:
+        try:
+            import ctypes
+
+            _LIBC = ctypes.CDLL("libc.so.6")
+            _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
+        except (OSError, AttributeError):
+            _LIBC = False
+    if _LIBC:
+        _LIBC.malloc_trim(0)
+
+
+_LIBC = None
+
+
 @dataclass
 class _Resident:
     key: TileKey
@@ -268,11 +289,15 @@ class TileStreamer:
         # budget: a cache that fills within the first kilometre keeps memory flat after it
         self._peak_visible = max(self._peak_visible, len(wanted))
         target = min(self.max_resident, max(32, 2 * self._peak_visible))
+        evicted = 0
         while len(self.resident) > target:
             key, res = next(iter(self.resident.items()))
             if res.last_used == self._frame:
                 break  # everything left is in view
             self._evict(key)
+            evicted += 1
+        if evicted or gen_n:
+            _trim_heap()  # ~1 ms, against 60-250 ms to generate a tile
         st = self.stats
         st.frames += 1
         st.tiles_generated += gen_n

@@ -124,29 +124,45 @@ def splat_crowns(grid: SampleGrid, trees: Trees, local: bool = False):
     keep = _near(grid, trees.x_m, trees.y_m, trees.radius_m)
     if len(keep) == 0:
         return result()
-    near = trees.select(keep)
-    half = int(math.ceil(float(near.radius_m.max()) / grid.spacing_m)) + 1
-    cols, rows = _stamp_axes(grid, near.x_m, near.y_m, half)
-    valid, xs, ys, cc, rc = _stamp_coords(grid, cols, rows)
-    dx = (xs - near.x_m[:, None, None]).astype(np.float32)
-    dy = (ys - near.y_m[:, None, None]).astype(np.float32)
-    r = near.radius_m[:, None, None]
-    q = (dx * dx + dy * dy) / (r * r)
-    inside = valid & (q < np.float32(1.0))
-    t = np.sqrt(q[inside])
-    tid = np.broadcast_to(keep.astype(np.int32)[:, None, None], inside.shape)[inside]
-    cone = trees.cone[tid]
-    z = trees.height_m[tid] * (np.float32(1.0) - trees.depth[tid] * (cone * t + (np.float32(1.0) - cone) * t * t))
-    idx = (np.broadcast_to(rc, inside.shape) * nx + np.broadcast_to(cc, inside.shape))[inside]
-    np.maximum.at(top, idx, z)
-    win = z >= top[idx]
-    owner[idx[win]] = tid[win]
-    radial[idx[win]] = t[win]
-    if local:
-        offs = np.arange(-half, half + 1, dtype=np.int32)
-        loc_r[idx[win]] = np.broadcast_to(offs[None, :, None], inside.shape)[inside][win]
-        loc_c[idx[win]] = np.broadcast_to(offs[None, None, :], inside.shape)[inside][win]
+    # chunks of trees keep the stamp arrays small (a tile may hold thousands of crowns); the result
+    # does not depend on the chunking: within and across chunks the higher crown wins, ties go to
+    # the later tree, as in one pass
+    for part in _chunks(keep, trees.radius_m[keep], grid.spacing_m):
+        near = trees.select(part)
+        half = int(math.ceil(float(near.radius_m.max()) / grid.spacing_m)) + 1
+        cols, rows = _stamp_axes(grid, near.x_m, near.y_m, half)
+        valid, xs, ys, cc, rc = _stamp_coords(grid, cols, rows)
+        dx = (xs - near.x_m[:, None, None]).astype(np.float32)
+        dy = (ys - near.y_m[:, None, None]).astype(np.float32)
+        r = near.radius_m[:, None, None]
+        q = (dx * dx + dy * dy) / (r * r)
+        inside = valid & (q < np.float32(1.0))
+        t = np.sqrt(q[inside])
+        tid = np.broadcast_to(part.astype(np.int32)[:, None, None], inside.shape)[inside]
+        cone = trees.cone[tid]
+        z = trees.height_m[tid] * (np.float32(1.0) - trees.depth[tid] * (cone * t + (np.float32(1.0) - cone) * t * t))
+        idx = (np.broadcast_to(rc, inside.shape) * nx + np.broadcast_to(cc, inside.shape))[inside]
+        np.maximum.at(top, idx, z)
+        win = z >= top[idx]
+        owner[idx[win]] = tid[win]
+        radial[idx[win]] = t[win]
+        if local:
+            offs = np.arange(-half, half + 1, dtype=np.int32)
+            loc_r[idx[win]] = np.broadcast_to(offs[None, :, None], inside.shape)[inside][win]
+            loc_c[idx[win]] = np.broadcast_to(offs[None, None, :], inside.shape)[inside][win]
     return result()
+
+
+#: stamp samples per chunk of objects (bounds the memory of a splat to a few tens of MB)
+STAMP_BUDGET = 300_000
+
+
+def _chunks(index: np.ndarray, reach_m: np.ndarray, spacing_m: float):
+    """Split object indices (k,) into runs whose square stamps total about STAMP_BUDGET samples."""
+    side = (2 * (int(math.ceil(float(reach_m.max()) / spacing_m)) + 1) + 1) if len(index) else 1
+    step = max(1, STAMP_BUDGET // (side * side))
+    for i in range(0, len(index), step):
+        yield index[i:i + step]
 
 
 def splat_tree_shadows(grid: SampleGrid, trees: Trees, sun: np.ndarray, above_ground: np.ndarray,
@@ -174,23 +190,25 @@ def splat_tree_shadows(grid: SampleGrid, trees: Trees, sun: np.ndarray, above_gr
     keep = _near(grid, cx, cy, a)
     if len(keep) == 0:
         return shade.reshape(ny, nx)
-    trees, cx, cy, a = trees.select(keep), cx[keep], cy[keep], a[keep]
-    b = trees.radius_m
-    reach = float(max(a.max(), b.max()))
-    half = int(math.ceil(reach / grid.spacing_m)) + 1
-    cols, rows = _stamp_axes(grid, cx, cy, half)
-    valid, xs, ys, cc, rc = _stamp_coords(grid, cols, rows)
-    dx = (xs - cx[:, None, None]).astype(np.float32)
-    dy = (ys - cy[:, None, None]).astype(np.float32)
-    u = (dx * np.float32(ex) + dy * np.float32(ey)) / a[:, None, None]
-    v = (dy * np.float32(ex) - dx * np.float32(ey)) / b[:, None, None]
-    q = u * u + v * v
-    inside = valid & (q < np.float32(1.0))
-    idx = (np.broadcast_to(rc, inside.shape) * nx + np.broadcast_to(cc, inside.shape))[inside]
-    limit = np.broadcast_to((np.float32(0.5) * trees.height_m)[:, None, None], inside.shape)[inside]
-    strength = np.clip((np.float32(1.0) - q[inside]) / np.float32(softness), 0.0, 1.0).astype(np.float32)
-    strength *= above_ground.reshape(-1)[idx] < limit
-    np.maximum.at(shade, idx, strength)
+    flat_above = above_ground.reshape(-1)
+    for part in _chunks(keep, np.maximum(a[keep], trees.radius_m[keep]), grid.spacing_m):
+        near, pcx, pcy, pa = trees.select(part), cx[part], cy[part], a[part]
+        b = near.radius_m
+        reach = float(max(pa.max(), b.max()))
+        half = int(math.ceil(reach / grid.spacing_m)) + 1
+        cols, rows = _stamp_axes(grid, pcx, pcy, half)
+        valid, xs, ys, cc, rc = _stamp_coords(grid, cols, rows)
+        dx = (xs - pcx[:, None, None]).astype(np.float32)
+        dy = (ys - pcy[:, None, None]).astype(np.float32)
+        u = (dx * np.float32(ex) + dy * np.float32(ey)) / pa[:, None, None]
+        v = (dy * np.float32(ex) - dx * np.float32(ey)) / b[:, None, None]
+        q = u * u + v * v
+        inside = valid & (q < np.float32(1.0))
+        idx = (np.broadcast_to(rc, inside.shape) * nx + np.broadcast_to(cc, inside.shape))[inside]
+        limit = np.broadcast_to((np.float32(0.5) * near.height_m)[:, None, None], inside.shape)[inside]
+        strength = np.clip((np.float32(1.0) - q[inside]) / np.float32(softness), 0.0, 1.0).astype(np.float32)
+        strength *= flat_above[idx] < limit
+        np.maximum.at(shade, idx, strength)
     return shade.reshape(ny, nx)
 
 

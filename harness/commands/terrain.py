@@ -85,7 +85,7 @@ def _section(kind: str, seed: int, params: dict):
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"]) or "terrain"
         flag = "--terrain" if where == "kind" else f"--param {where.removeprefix('params.')}"
-        raise HarnessError(f"{flag}: {err['msg']}") from exc
+        raise HarnessError(f"{flag}: {err['msg'].removeprefix('Value error, ')}") from exc
 
 
 def ortho(args: argparse.Namespace) -> int:
