@@ -42,6 +42,7 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "paper_experiment")
     ap.add_argument("--navigator", default=None, help="navigator kind (default: the scenario's, orbslam3)")
     ap.add_argument("--no-nl", action="store_true", help="fly only the full mission (GS, LR)")
+    ap.add_argument("--rescore", action="store_true", help="score the runs already under --out, fly nothing")
     ap.add_argument("--json", action="store_true", help="print the JSON object (default: a Markdown table)")
     args = ap.parse_args()
 
@@ -51,7 +52,7 @@ def main() -> int:
     overrides = {"navigator": {"kind": args.navigator, "params": {}}} if args.navigator else None
     scenario = load_scenario(args.scenario, overrides)
     wall0, cpu0 = time.perf_counter(), os.times()
-    result = run_protocols(scenario, args.out, nl=not args.no_nl)
+    result = run_protocols(scenario, args.out, nl=not args.no_nl, rescore=args.rescore)
     cpu1 = os.times()
     rows = []
     for seg in result.table.get("segments", []):

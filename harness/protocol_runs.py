@@ -113,10 +113,11 @@ def _summary(report: dict) -> dict:
 
 
 def run_protocols(scenario: Scenario, out_dir: str | Path, *, segments: list | None = None, nl: bool = True,
-                  progress: bool = False, score_options: dict | None = None) -> ProtocolRuns:
+                  progress: bool = False, score_options: dict | None = None, rescore: bool = False) -> ProtocolRuns:
     """Fly the full mission and (nl) each segment on its own; score NL / GS / LR (module docstring).
-    score_options: harness.scoring.ScoreOptions fields for the protocol score (default: Sim(3) full
-    alignment, Sim(3) per segment, as the paper)."""
+    score_options: harness.scoring.ScoreOptions fields for the protocol score (default: the paper's
+    alignment: Sim(3) of the positions, then a global Procrustes rotation offset for the attitude;
+    Sim(3) per segment). rescore: score the runs already in out_dir instead of flying them."""
     from harness.runner import run_scenario
     from harness.scoring import ScoreOptions, evaluate, protocol_markdown
 
@@ -125,7 +126,9 @@ def run_protocols(scenario: Scenario, out_dir: str | Path, *, segments: list | N
     specs = list(segments) if segments is not None else altitude_segments(scenario)
     if not specs:
         raise ValueError(f"scenario {scenario.name!r}: no segments (no '<name>_<alt>m' legs); pass segments=")
-    full = run_scenario(scenario, out / "full", progress=progress, source_factory=CachedFrameSource)
+    if not rescore:
+        run_scenario(scenario, out / "full", progress=progress, source_factory=CachedFrameSource)
+    full_report = json.loads((out / "full" / "report.json").read_text())
     gt = _read_tum(out / "full" / "gt.tum")
     est = _read_tum(out / "full" / "est.tum")
     nl_estimates, nl_reports = {}, {}
@@ -134,14 +137,15 @@ def run_protocols(scenario: Scenario, out_dir: str | Path, *, segments: list | N
             name = spec["name"] if isinstance(spec, dict) else spec.name
             lo, hi = (spec["lo"], spec["hi"]) if isinstance(spec, dict) else (spec.lo, spec.hi)
             run_dir = out / f"NL_{name}"
-            result = run_scenario(scenario, run_dir, progress=progress,
-                                  source_factory=lambda sc, lo=lo, hi=hi: SegmentFrameSource(sc, lo, hi))
-            nl_reports[name] = _summary(result.report)
+            if not rescore:
+                run_scenario(scenario, run_dir, progress=progress,
+                             source_factory=lambda sc, lo=lo, hi=hi: SegmentFrameSource(sc, lo, hi))
+            nl_reports[name] = _summary(json.loads((run_dir / "report.json").read_text()))
             poses = _read_tum(run_dir / "est.tum")
             if len(poses):
                 nl_estimates[name] = poses
-    options = ScoreOptions.from_dict({"align": "sim3", "segment_align": "sim3", "min_coverage": 0.0, "force": True,
-                                      **(score_options or {}), "segments": specs})
+    options = ScoreOptions.from_dict({"align": "sim3", "segment_align": "sim3", "attitude": "procrustes",
+                                      "min_coverage": 0.0, "force": True, **(score_options or {}), "segments": specs})
     if len(est) == 0:
         score = {"error": "the full run produced no poses"}
         table = {"segments": []}
@@ -152,10 +156,10 @@ def run_protocols(scenario: Scenario, out_dir: str | Path, *, segments: list | N
         except ValueError as exc:
             score, table = {"error": str(exc)}, {"segments": []}
     result = {"scenario": scenario.name, "segments": specs, "protocols": table,
-              "full": _summary(full.report), "NL": nl_reports,
+              "full": _summary(full_report), "NL": nl_reports, "options": options.to_dict(),
               "full_sim3_ate_m": (score.get("ape_trans") or {}).get("rmse") if "error" not in score else None,
               "full_sim3_scale": (score.get("alignment") or {}).get("scale") if "error" not in score else None}
     (out / "protocols.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
     if table.get("segments"):
         (out / "protocols.md").write_text(protocol_markdown(table["segments"]) + "\n")
-    return ProtocolRuns(table, score, full.report, nl_reports, out)
+    return ProtocolRuns(table, score, full_report, nl_reports, out)
