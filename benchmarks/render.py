@@ -71,12 +71,14 @@ def bench_kind(kind: str, frames: int, args) -> dict:
                 cpu.append(time.process_time() - c)
             out[f"fps_{label}"] = _fps(ts)
             out[f"cpu_ms_per_frame_{label}"] = round(1e3 * float(np.median(cpu)), 1)
-        ts = []
+        ts, cpu = [], []
         for t, pose in poses[: max(3, frames // 2)]:
-            a = time.perf_counter()
+            a, c = time.perf_counter(), time.process_time()
             r.render_stock(pose, t)
             ts.append(time.perf_counter() - a)
+            cpu.append(time.process_time() - c)
         out["fps_stock_render"] = _fps(ts)
+        out["cpu_ms_per_frame_stock_render"] = round(1e3 * float(np.median(cpu)), 1)
         st = r.stats()
         out.update({"tiles_visible": st["tiles_visible"], "triangles_in_view": st["triangles_in_view"],
                     "levels_in_view": st["levels_in_view"], "gl_renderer": st["gl_renderer"]})
@@ -111,14 +113,16 @@ def bench_naive(frames: int, args) -> dict:
 
     poses = _poses(terrain, frames, args.altitude, 24.0, 30.0, (-150.0, 0.0))
     r.render(scene, flags=pyrender.RenderFlags.FLAT)
-    ts = []
+    ts, cpu = [], []
     for _, pose in poses:
         scene.set_pose(cam, gl_pose_from_cv_pose(pose))
-        a = time.perf_counter()
+        a, c = time.perf_counter(), time.process_time()
         r.render(scene, flags=pyrender.RenderFlags.FLAT)
         ts.append(time.perf_counter() - a)
+        cpu.append(time.process_time() - c)
     r.delete()
-    return {"fps_stock_render": _fps(ts), "triangles": int(len(faces)), "texture_px": 4096}
+    return {"fps_stock_render": _fps(ts), "cpu_ms_per_frame_stock_render": round(1e3 * float(np.median(cpu)), 1),
+            "triangles": int(len(faces)), "texture_px": 4096}
 
 
 def rss_flight(distance_m: float, args) -> dict:
@@ -187,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
         res = bench_kind(kind, frames, args)
         res["colour_fps_vs_naive"] = round(res["fps_colour"] / base, 3)
         res["stock_fps_vs_naive"] = round(res["fps_stock_render"] / base, 3)
+        res["colour_cpu_vs_naive"] = round(res["cpu_ms_per_frame_colour"]
+                                           / report["naive_baseline"]["cpu_ms_per_frame_stock_render"], 3)
         report["kinds"][kind] = res
         print(f"{kind}: {res['fps_colour']} fps colour, {res['fps_colour_depth']} colour+depth", file=sys.stderr)
     if not args.no_rss:

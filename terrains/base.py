@@ -192,7 +192,7 @@ class Terrain(abc.ABC):
     dynamic: ClassVar[bool] = False
     #: texels along a tile side (the texture holds N + 1 samples), and mesh quads along a side.
     tile_texels: ClassVar[int] = 512
-    tile_quads: ClassVar[int] = 16
+    tile_quads: ClassVar[int] = 8
 
     def __init__(self, params: BaseModel | None = None, *, seed: int = 0, texel_m: float = 0.05) -> None:
         if not (texel_m > 0.0 and math.isfinite(texel_m)):

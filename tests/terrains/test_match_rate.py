@@ -3,7 +3,6 @@ structured boreal terrain > forest canopy > open snow and open water (150 m AGL,
 IMX477-like camera at a third of its resolution, texel = GSD at 100 m)."""
 
 import numpy as np
-import pytest
 
 from harness.renderer import Renderer, RendererSection, configure_gl_platform
 from terrains.orb_stats import FlightFeatureCounter, straight_flight
