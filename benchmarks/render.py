@@ -56,12 +56,18 @@ def bench_kind(kind: str, frames: int, args) -> dict:
     with Renderer(terrain, W, H, F, F, (W - 1) / 2, (H - 1) / 2,
                   RendererSection(threads=args.threads, mipmap_filter=args.mipmap_filter)) as r:
         t0 = time.perf_counter()
-        for t, pose in poses:  # first pass: tiles are generated as the view needs them
+        first_frame_ms = first_frame_gen_ms = 0.0
+        for i, (t, pose) in enumerate(poses):  # first pass: tiles are generated as the view needs them
             r.render(pose, t)
+            if i == 0:
+                first_frame_ms = (time.perf_counter() - t0) * 1e3
+                first_frame_gen_ms = r.stats()["tile_generation_ms_total"]
         first = time.perf_counter() - t0
         st = r.stats()
-        out["first_pass_fps_with_tile_generation"] = round(frames / first, 2)
-        out["tile_generation_ms_per_frame"] = round(st["tile_generation_ms_total"] / frames, 1)
+        out["first_frame_ms"] = round(first_frame_ms, 1)  # the whole footprint is generated here
+        out["first_pass_fps_after_first_frame"] = round((frames - 1) / (first - first_frame_ms / 1e3), 2)
+        out["tile_generation_ms_per_frame_after_first"] = round(
+            (st["tile_generation_ms_total"] - first_frame_gen_ms) / max(frames - 1, 1), 1)
         for label, kw in (("colour", {}), ("colour_depth", {"want_depth": True})):
             ts, cpu = [], []
             for t, pose in poses:
@@ -212,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---|---|---|---|---|---|")
         for k, v in report["kinds"].items():
             print(f"| {k} | {v['fps_colour']} | {v['fps_colour_depth']} | {v['fps_stock_render']} | "
-                  f"{v['colour_fps_vs_naive']:.2f} | {v['tile_generation_ms_per_frame']} | {v['triangles_in_view']} |")
+                  f"{v['colour_fps_vs_naive']:.2f} | {v['tile_generation_ms_per_frame_after_first']} | "
+                  f"{v['triangles_in_view']} |")
     if not args.json and "rss" in report:
         print(json.dumps(report["rss"]))
     return 0
