@@ -69,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
         sink.start()
     except OSError as exc:
         raise HarnessError(f"--listen {args.listen}: cannot bind: {exc.strerror}") from None
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Both installed here: a process started in the background by a non-interactive shell (as CI
+    # jobs are) inherits SIGINT ignored, and Python then never raises KeyboardInterrupt.
+    previous = {sig: signal.signal(sig, _raise_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         print(f"harness sink: listening on {config.listen.split(':', 1)[1].rsplit(':', 1)[0]}:{sink.port}, "
               f"writing {out}", file=sys.stderr, flush=True)
@@ -79,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         sink.stop()
     report = sink.write_reports(out)
     counts = report["status_counts"]

@@ -7,6 +7,7 @@ import json
 import math
 import os
 import socket
+import signal
 import subprocess
 import sys
 import threading
@@ -587,11 +588,13 @@ def test_cli_sink_bad_arguments_exit_2(capsys, tmp_path):
 def test_cli_sink_ctrl_c_writes_the_reports(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "harness", "sink", "--listen", "udpin:127.0.0.1:0", "--out",
                              str(tmp_path)], stderr=subprocess.PIPE, text=True,
-                            cwd=Path(__file__).resolve().parents[2])
+                            cwd=Path(__file__).resolve().parents[2],
+                            # as a CI job's background process: SIGINT inherited ignored
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
         line = proc.stderr.readline()
         assert "listening on 127.0.0.1:" in line
-        proc.send_signal(2)  # SIGINT, as Ctrl-C
+        proc.send_signal(signal.SIGINT)  # as Ctrl-C
         proc.wait(timeout=20)
     finally:
         if proc.poll() is None:
