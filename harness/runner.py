@@ -14,6 +14,7 @@ sink_report.json/.md, plots/, recording.rrd.
 from __future__ import annotations
 
 import math
+import sys
 import time
 import uuid
 from collections import Counter
@@ -135,7 +136,9 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, scenario_path: Path
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=n_frames, unit="frame", desc=scenario.name, dynamic_ncols=True, leave=True)
+            # A log (CI, a pipe) gets a line every 10 s instead of one per frame.
+            bar = tqdm(total=n_frames, unit="frame", desc=scenario.name, dynamic_ncols=True, leave=True,
+                       mininterval=0.1 if sys.stderr.isatty() else 10.0)
         last_reset = 0
         steps = (realtime_steps(source.frames(0, n_frames), host, sink, clock, calibration.fps) if realtime
                  else lockstep_steps(source.frames(0, n_frames), host, sink, clock))

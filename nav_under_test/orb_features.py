@@ -115,3 +115,53 @@ def match_descriptors(desc_query: np.ndarray, desc_train: np.ndarray, max_distan
     _, first = np.unique(arr[order, 1], return_index=True)
     keep = np.sort(order[first])
     return arr[keep, :2].astype(np.int64)
+
+
+#: bits set in each byte value, for Hamming distances of packed descriptors
+_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+
+
+def hamming(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamming distance of (K, 32) uint8 descriptors -> (K,) int bits."""
+    return _POPCOUNT[np.bitwise_xor(desc_a, desc_b)].sum(axis=-1, dtype=np.int32)
+
+
+def match_by_projection(point_desc: np.ndarray, point_uv_px: np.ndarray, feat_desc: np.ndarray,
+                        feat_xy_px: np.ndarray, radius_px: float, max_distance_bits: int = 50,
+                        ratio: float = 1.5) -> np.ndarray:
+    """Guided matching (ORB-SLAM's search by projection) under the seed's rule.
+
+    point_desc: (M, 32) descriptors of map points; point_uv_px: (M, 2) where the predicted pose
+    projects them; feat_desc, feat_xy_px: (N, 32), (N, 2) the frame's features. A point matches the
+    closest-descriptor feature within ``radius_px`` of its projection when that distance is
+    < max_distance_bits and the second-closest candidate in the window is > ratio x farther.
+    Each feature goes to at most one point (the closest). Returns (K, 2) (point, feature) indices.
+    """
+    from scipy.spatial import cKDTree
+
+    if not len(point_uv_px) or not len(feat_xy_px):
+        return np.zeros((0, 2), np.int64)
+    tree = cKDTree(feat_xy_px)
+    candidates = tree.query_ball_point(point_uv_px, r=radius_px)
+    counts = np.fromiter((len(c) for c in candidates), dtype=np.int64, count=len(candidates))
+    if counts.sum() == 0:
+        return np.zeros((0, 2), np.int64)
+    pi = np.repeat(np.arange(len(candidates)), counts)
+    fi = np.fromiter((j for c in candidates for j in c), dtype=np.int64, count=int(counts.sum()))
+    d = hamming(point_desc[pi], feat_desc[fi])
+    # Best and second-best distance per point (pairs are grouped by point already).
+    order = np.lexsort((d, pi))
+    pi, fi, d = pi[order], fi[order], d[order]
+    first = np.flatnonzero(np.r_[True, pi[1:] != pi[:-1]])
+    best_d = d[first]
+    has_second = np.r_[first[1:], len(pi)] - first > 1
+    second_d = np.where(has_second, d[np.minimum(first + 1, len(d) - 1)], np.iinfo(np.int32).max)
+    ok = (best_d < max_distance_bits) & (second_d > ratio * best_d)
+    pairs = np.column_stack([pi[first][ok], fi[first][ok]])
+    dist = best_d[ok]
+    if not len(pairs):
+        return np.zeros((0, 2), np.int64)
+    # One point per feature: the closest wins.
+    order = np.argsort(dist, kind="stable")
+    _, keep = np.unique(pairs[order, 1], return_index=True)
+    return pairs[np.sort(order[keep])].astype(np.int64)

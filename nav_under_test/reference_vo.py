@@ -1,24 +1,30 @@
-"""The built-in reference monocular VO: ORB features, ratio-test matching, PnP against a keyframe map.
+"""The built-in reference monocular VO: ORB features, a local map of 3-D points, PnP tracking.
 
-How it works (ORB-SLAM's tracking idea, without its back end):
+How it works (ORB-SLAM's tracking front end, without its bundle adjustment and loop closing):
 
-1. Every frame: ORB features (nav_under_test.orb_features: 2000 / 8 levels / 1.15 / FAST 15,7),
-   matched to the current keyframe by the seed's ratio rule.
-2. Initialisation: the first frame is keyframe 0. Once the matches to it have enough parallax,
-   a RANSAC homography is fitted and decomposed (a nadir camera sees near-planar ground, where the
-   essential matrix degenerates); the decomposition whose triangulated points lie in front of both
-   cameras wins. Metric scale comes from the barometer: the triangulated ground below the camera
-   must lie ``baro_alt_m`` below it, along gravity as the autopilot's attitude gives it.
-3. Tracking: the current keyframe's triangulated points matched in the frame give 2-D/3-D pairs;
-   RANSAC PnP (2 px) followed by Levenberg-Marquardt refinement gives the camera pose.
-4. Keyframes: when too few keyframe points are still tracked, the frame becomes the new keyframe.
-   Its points are carried over from the old keyframe where matched, and triangulated from the two
-   keyframe poses otherwise (parallax and reprojection checks), so the scale propagates through
-   points seen by several keyframes.
+1. Every frame: ORB features (nav_under_test.orb_features: 2000 / 8 levels / 1.15 / FAST 15,7).
+2. Initialisation: the first frame is the reference. Once the matches to it (the seed's ratio
+   rule) have enough parallax, a RANSAC homography is fitted and decomposed (a nadir camera sees
+   near-planar ground, where the essential matrix degenerates); the decomposition whose
+   triangulated points lie in front of both cameras wins. Metric scale comes from the barometer:
+   the ground below the reference camera (a plane through the deepest points, so that tree crowns
+   and roofs do not count) lies ``baro_alt_m`` below it, along gravity as the autopilot gives it.
+3. Tracking: the points of the local map are projected with a constant-velocity prediction and
+   matched to the frame's features near their projection (search by projection, the seed's
+   ratio rule within the window); RANSAC PnP (2 px) and Levenberg-Marquardt refinement give the
+   camera pose. When the prediction is off, the window widens, then the frame is matched to the
+   last keyframe by descriptor alone.
+4. Keyframes: when the tracked points fall below a fraction of what the keyframe started with (and
+   the baseline allows triangulation), the frame becomes a keyframe. Its features that match no map
+   point are matched to the previous keyframe's and triangulated from where each was first seen, so
+   the baseline grows until the parallax suffices. Map points persist over many keyframes, which
+   carries the scale; points unseen for ``map_max_age_frames`` are dropped.
 5. Loss: after ``max_lost_frames`` frames without a pose the map is dropped, ``reset_counter``
-   increments, and initialisation starts again in a new odometry frame.
+   increments, and initialisation starts again in a new odometry frame. Its scale uses the ground
+   height learnt from the old map (barometric altitude minus the camera's height above the ground),
+   so a restart over a valley or a hill is not off by the relief.
 
-The odometry frame is the camera (RDF) frame of the first keyframe, in metres.
+The odometry frame is the camera (RDF) frame of the first reference frame, in metres.
 """
 
 from __future__ import annotations
@@ -31,11 +37,16 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from harness.geometry import se3, se3_inverse
 from nav_under_test.interface import CameraCalibration, Estimate, Frame, Sensors, TrackingState
-from nav_under_test.orb_features import Features, OrbExtractor, OrbSettings, match_descriptors
+from nav_under_test.orb_features import (Features, OrbExtractor, OrbSettings, match_by_projection,
+                                         match_descriptors)
+
+#: image width the pixel thresholds are written for (IMX477 2x2 binned); they scale with the image
+_REFERENCE_WIDTH_PX = 2028.0
 
 
 class ReferenceVoParams(BaseModel):
-    """Scenario parameters of the reference VO (navigator: {kind: reference_vo, params: {...}})."""
+    """Scenario parameters of the reference VO (navigator: {kind: reference_vo, params: {...}}).
+    Pixel thresholds are for a 2028 px wide image and scale with the image width."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -47,49 +58,79 @@ class ReferenceVoParams(BaseModel):
     max_hamming_bits: int = Field(50, ge=1, le=256)
     ratio: float = Field(1.5, ge=1.0)
     ransac_reproj_px: float = Field(2.0, gt=0)
+    search_radius_px: float = Field(20.0, gt=0, description="search-by-projection window")
     init_min_parallax_px: float = Field(60.0, gt=0, description="median flow before trying to initialise")
+    init_max_rotation_error_deg: float = Field(3.0, gt=0, description=
+        "an initial two-view rotation must agree this well with the autopilot's attitude change")
     min_pnp_inliers: int = Field(40, ge=6)
-    keyframe_tracked_fraction: float = Field(0.6, gt=0, lt=1, description=
-        "new keyframe when PnP inliers fall below this fraction of the first frame's after the keyframe")
-    min_tracked: int = Field(120, ge=6, description="new keyframe when fewer PnP inliers than this")
+    keyframe_tracked_fraction: float = Field(0.5, gt=0, lt=1, description=
+        "new keyframe when the tracked points fall below this fraction of the keyframe's first frame")
+    min_tracked: int = Field(150, ge=6, description="new keyframe when fewer points are tracked")
     min_keyframe_baseline: float = Field(0.025, ge=0, description=
         "a new keyframe needs this baseline from the last one, as a fraction of the scene depth, "
         "so that its new points can be triangulated (1.5 deg of parallax at 0.026)")
     max_keyframe_gap_frames: int = Field(45, ge=1)
     max_lost_frames: int = Field(10, ge=1)
     min_parallax_deg: float = Field(1.5, ge=0)
+    map_max_age_frames: int = Field(90, ge=1, description="drop map points unseen for this many frames")
+    gravity_prior: bool = Field(True, description=
+        "take roll and pitch from the autopilot's attitude (gravity), yaw and position from vision: a "
+        "nadir view of near-planar ground barely tells a small tilt from a sideways shift")
+
+
+class _PointMap:
+    """The local map: M points in the odometry frame. xyz: (M, 3) m; desc: (M, 32) the descriptor of
+    the latest keyframe observation; last_seen: (M,) frame index of the latest match."""
+
+    _FIELDS = ("xyz", "desc", "last_seen")
+
+    def __init__(self) -> None:
+        self.xyz = np.zeros((0, 3))
+        self.desc = np.zeros((0, 32), np.uint8)
+        self.last_seen = np.zeros(0, np.int64)
+
+    def __len__(self) -> int:
+        return len(self.xyz)
+
+    def add(self, xyz: np.ndarray, desc: np.ndarray, frame_index: int) -> np.ndarray:
+        """Append K points: (K, 3) xyz in the odometry frame (m), (K, 32) descriptors, seen at
+        ``frame_index``. Returns their (K,) row indices."""
+        k = len(xyz)
+        rows = np.arange(len(self.xyz), len(self.xyz) + k)
+        new = (xyz, desc, np.full(k, frame_index))
+        for name, value in zip(self._FIELDS, new):
+            setattr(self, name, np.concatenate([getattr(self, name), value]))
+        return rows
+
+    def prune(self, frame_index: int, max_age: int) -> np.ndarray:
+        """Drop points unseen for more than ``max_age`` frames; returns the old-row -> new-row map
+        ((M,) int, -1 for dropped rows)."""
+        keep = frame_index - self.last_seen <= max_age
+        remap = np.full(len(keep), -1)
+        remap[keep] = np.arange(int(keep.sum()))
+        for name in self._FIELDS:
+            setattr(self, name, getattr(self, name)[keep])
+        return remap
 
 
 @dataclass
 class _Keyframe:
     """A keyframe. odom_from_cam: (4, 4); xy_px: (N, 2) undistorted pixels; descriptors: (N, 32);
-    xyz_odom: (N, 3) triangulated point of each feature in the odometry frame, metres (NaN: none)."""
+    point_row: (N,) the map row each feature observes (-1: none)."""
 
     index: int
     odom_from_cam: np.ndarray
     xy_px: np.ndarray
     descriptors: np.ndarray
-    xyz_odom: np.ndarray
+    point_row: np.ndarray
     cov_odom_m2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
-    n_tracked_ref: int = 0  # PnP inliers of the first frame tracked against this keyframe
+    n_tracked_ref: int = 0  # points tracked in the first frame after this keyframe
     #: For features without a point: (N,) index into ``first_poses`` of the keyframe that saw the
     #: feature first (-1: this one), and (N, 2) its pixel there. Triangulating from the first sighting
     #: rather than from the previous keyframe keeps the baseline growing until the parallax suffices.
     first_pose_index: np.ndarray | None = None
     first_xy_px: np.ndarray | None = None
     first_poses: list = field(default_factory=list)  # odom_from_cam (4, 4) of earlier keyframes
-
-    @property
-    def n_points(self) -> int:
-        return int(np.isfinite(self.xyz_odom[:, 0]).sum())
-
-    @property
-    def median_depth_m(self) -> float:
-        """Median depth of the keyframe's points along its optical axis, metres."""
-        xyz = self.xyz_odom[np.isfinite(self.xyz_odom[:, 0])]
-        cam_from_odom = se3_inverse(self.odom_from_cam)
-        depth = xyz @ cam_from_odom[2, :3] + cam_from_odom[2, 3]
-        return float(np.median(depth)) if len(depth) else 1.0
 
 
 class ReferenceVO:
@@ -108,7 +149,9 @@ class ReferenceVO:
     def reset(self, calibration: CameraCalibration) -> None:
         self._calib = calibration
         self._K = calibration.K
+        self._px = calibration.width_px / _REFERENCE_WIDTH_PX  # pixel-threshold scale
         self._reset_counter = 0
+        self._ground_offsets_m: list[float] = []  # barometric altitude minus height above the ground below
         self._restart()
 
     def process(self, frame: Frame, sensors: Sensors) -> Estimate:
@@ -119,7 +162,7 @@ class ReferenceVO:
         xy = self._undistort(feats.xy_px)
         if self._keyframe is None:
             return self._initialise(frame, sensors, feats, xy)
-        return self._track(frame, feats, xy)
+        return self._track(frame, sensors, feats, xy)
 
     def close(self) -> None:
         self._keyframe = None
@@ -127,6 +170,8 @@ class ReferenceVO:
     # ---- internals -----------------------------------------------------------------------
     def _restart(self) -> None:
         self._keyframe: _Keyframe | None = None
+        self._map = _PointMap()
+        self._down_odom: np.ndarray | None = None  # (3,) gravity direction in the odometry frame
         self._init_ref: tuple | None = None  # (frame index, features, undistorted xy, sensors)
         self._last_pose: np.ndarray | None = None
         self._velocity: np.ndarray = np.eye(4)  # prev_from_current of the last step
@@ -148,6 +193,11 @@ class ReferenceVO:
                         rotation_cov_rad2=None if pose is None else np.eye(3) * np.radians(0.5) ** 2,
                         reset_counter=self._reset_counter, num_tracked=n, keypoints_px=kp, info=info)
 
+    def _down_cam(self, sensors: Sensors) -> np.ndarray:
+        """(3,) gravity direction in the camera frame, from the autopilot's attitude."""
+        cam_from_ned = (sensors.attitude_ned_from_body @ self._calib.body_from_cam[:3, :3]).T
+        return cam_from_ned @ np.array([0.0, 0.0, 1.0])
+
     def _initialise(self, frame: Frame, sensors: Sensors, feats: Features, xy: np.ndarray) -> Estimate:
         p = self.params
         if self._init_ref is None or len(self._init_ref[1]) < 100:
@@ -158,63 +208,77 @@ class ReferenceVO:
         if len(m) < 100:
             self._init_ref = (frame.index, feats, xy, sensors)  # lost the reference: start over here
             return self._estimate(frame, TrackingState.NOT_INITIALIZED)
-        flow = np.median(np.linalg.norm(xy[m[:, 0]] - ref_xy[m[:, 1]], axis=1))
-        if flow < p.init_min_parallax_px:
+        # Parallax from translation only: take out the rotation the autopilot measured between the frames.
+        cur_from_ref = self._cur_from_ref_rotation(ref_sensors, sensors)
+        rays = np.column_stack([ref_xy[m[:, 1]], np.ones(len(m))]) @ np.linalg.inv(self._K).T @ cur_from_ref.T
+        derotated = rays[:, :2] / rays[:, 2:3] * [self._K[0, 0], self._K[1, 1]] + [self._K[0, 2], self._K[1, 2]]
+        flow = np.median(np.linalg.norm(xy[m[:, 0]] - derotated, axis=1))
+        if flow < p.init_min_parallax_px * self._px:
             return self._estimate(frame, TrackingState.NOT_INITIALIZED, matches=len(m))
-        result = self._two_view_init(ref_xy[m[:, 1]], xy[m[:, 0]], ref_sensors)
+        result = self._two_view_init(ref_xy[m[:, 1]], xy[m[:, 0]], ref_sensors, sensors)
         if result is None:  # not enough parallax yet: keep the reference, wait for a wider baseline
             return self._estimate(frame, TrackingState.NOT_INITIALIZED, matches=len(m))
         ref_from_cur, xyz_ref, inlier = result
-        # Keyframe 0 is the reference frame (the odometry origin); this frame becomes keyframe 1.
-        n_ref = len(ref_feats)
-        xyz0 = np.full((n_ref, 3), np.nan)
-        xyz0[m[inlier, 1]] = xyz_ref
-        kf0 = _Keyframe(self._init_ref[0], np.eye(4), ref_xy, ref_feats.descriptors, xyz0)
-        xyz1 = np.full((len(feats), 3), np.nan)
-        xyz1[m[inlier, 0]] = xyz_ref
-        self._keyframe = _Keyframe(frame.index, ref_from_cur, xy, feats.descriptors, xyz1)
-        del kf0  # keyframe 0 only defines the frame; tracking continues against keyframe 1
+        # The reference frame is the odometry origin; this frame becomes the first keyframe.
+        rows = self._map.add(xyz_ref, feats.descriptors[m[inlier, 0]], frame.index)
+        point_row = np.full(len(feats), -1)
+        point_row[m[inlier, 0]] = rows
+        self._keyframe = _Keyframe(frame.index, ref_from_cur, xy, feats.descriptors, point_row)
+        self._down_odom = self._down_cam(ref_sensors)  # the odometry frame is the reference camera's
         self._last_pose = ref_from_cur
         self._velocity = np.eye(4)
         self._init_ref = None
-        cov = self._keyframe.cov_odom_m2 + np.eye(3) * 0.05**2
+        cov = np.eye(3) * 0.05**2
         return self._estimate(frame, TrackingState.OK, ref_from_cur, cov, int(inlier.sum()),
                               feats.xy_px[m[inlier, 0]], initialised=True)
 
-    def _two_view_init(self, x_ref: np.ndarray, x_cur: np.ndarray, ref_sensors: Sensors):
+    def _cur_from_ref_rotation(self, ref_sensors: Sensors, cur_sensors: Sensors) -> np.ndarray:
+        """(3, 3) rotation of the camera between two frames, from the autopilot's attitudes."""
+        body_from_cam = self._calib.body_from_cam[:3, :3]
+        return (cur_sensors.attitude_ned_from_body @ body_from_cam).T @ (ref_sensors.attitude_ned_from_body @ body_from_cam)
+
+    def _two_view_init(self, x_ref: np.ndarray, x_cur: np.ndarray, ref_sensors: Sensors, cur_sensors: Sensors):
         """Homography init. x_ref, x_cur: (M, 2) matched undistorted pixels. Returns
-        (ref_from_cur (4, 4) metric, xyz in the ref camera frame (K, 3) m, inlier mask (M,)) or None."""
-        p = self.params
+        (ref_from_cur (4, 4) metric, xyz in the ref camera frame (K, 3) m, (M,) mask of the matches
+        triangulated) or None.
+
+        Of the up to four decompositions, only those whose rotation agrees with the autopilot's
+        attitude change between the two frames (within ``init_max_rotation_error_deg``) compete."""
         K = self._K
-        H, mask = cv2.findHomography(x_ref, x_cur, cv2.RANSAC, 3.0)
+        cur_from_ref_ahrs = self._cur_from_ref_rotation(ref_sensors, cur_sensors)
+        H, mask = cv2.findHomography(x_ref, x_cur, cv2.RANSAC, 3.0 * self._px)
         if H is None or mask.sum() < 60:
             return None
         inl = mask.ravel().astype(bool)
-        n_sol, rotations, translations, normals = cv2.decomposeHomographyMat(H, K)
+        _, rotations, translations, _ = cv2.decomposeHomographyMat(H, K)
         best = None
-        for R, t, n in zip(rotations, translations, normals):
-            # (R, t) maps ref-camera points to current-camera points: X_cur = R X_ref + t, with |t| = baseline / d.
+        max_err = np.radians(self.params.init_max_rotation_error_deg)
+        for R, t in zip(rotations, translations):
+            # (R, t) maps ref-camera points to current-camera points: X_cur = R X_ref + t, |t| = baseline / d.
+            if np.arccos(np.clip((np.trace(R.T @ cur_from_ref_ahrs) - 1) / 2, -1, 1)) > max_err:
+                continue
             cur_from_ref = se3(R, t.ravel())
             xyz, good = self._triangulate(np.eye(4), cur_from_ref, x_ref[inl], x_cur[inl])
             score = int(good.sum())
             if best is None or score > best[0]:
                 best = (score, cur_from_ref, xyz, good)
-        score, cur_from_ref, xyz, good = best
-        if score < 50:
+        if best is None or best[0] < 50:
             return None
-        # Metric scale: the ground straight below the reference camera is baro_alt_m below it.
-        cam_from_ned = (ref_sensors.attitude_ned_from_body @ self._calib.body_from_cam[:3, :3]).T
-        down_cam = cam_from_ned @ np.array([0.0, 0.0, 1.0])
-        height_vo = self._ground_height(xyz[good], x_ref[inl][good], down_cam)
-        if height_vo is None or ref_sensors.baro_alt_m <= 1.0:
+        # The homography's inliers are the ground; with the motion known, triangulate every match so
+        # that tree crowns and roofs (homography outliers: 9 px of extra parallax at 120 m) join the map.
+        score, cur_from_ref, xyz_in, good_in = best
+        good = np.zeros(len(x_ref), bool)
+        good[np.flatnonzero(inl)[good_in]] = True
+        xyz = np.full((len(x_ref), 3), np.nan)
+        xyz[np.flatnonzero(inl)] = xyz_in
+        height_vo = self._ground_height(xyz[good], x_ref[good], self._down_cam(ref_sensors))
+        height_m = ref_sensors.baro_alt_m - self._ground_offset_m()
+        if height_vo is None or height_m <= 1.0:
             return None
-        scale = ref_sensors.baro_alt_m / height_vo
+        scale = height_m / height_vo
         ref_from_cur = se3_inverse(cur_from_ref)
         ref_from_cur[:3, 3] *= scale
-        inlier = np.zeros(len(x_ref), bool)
-        idx = np.flatnonzero(inl)[good]
-        inlier[idx] = True
-        return ref_from_cur, xyz[good] * scale, inlier
+        return ref_from_cur, xyz[good] * scale, good
 
     def _ground_height(self, xyz_cam: np.ndarray, xy_px: np.ndarray, down_cam: np.ndarray) -> float | None:
         """Height of the camera above the ground at its nadir, in the units of ``xyz_cam`` (K, 3) points
@@ -230,19 +294,27 @@ class ReferenceVO:
         cell = (np.clip((xy_px[:, 0] * 4 / w).astype(int), 0, 3) * 3
                 + np.clip((xy_px[:, 1] * 3 / h).astype(int), 0, 2))
         ground = np.zeros(len(depth), bool)
+        cells_used = 0
         for c in np.unique(cell):
             in_cell = cell == c
             if in_cell.sum() >= 8:
                 ground |= in_cell & (depth >= np.percentile(depth[in_cell], 80))
-        if ground.sum() < 10:
-            return None
+                cells_used += 1
+        if cells_used < 6 or ground.sum() < 10:
+            return None  # the plane would be extrapolated from one side of the image
         # Horizontal axes of the camera frame (perpendicular to gravity) for the plane's slope.
         e1 = np.cross(down_cam, [0.0, 0.0, 1.0] if abs(down_cam[2]) < 0.9 else [1.0, 0.0, 0.0])
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(down_cam, e1)
-        p = xyz_cam[ground]
-        A = np.column_stack([np.ones(len(p)), p @ e1, p @ e2])
-        coef, *_ = np.linalg.lstsq(A, depth[ground], rcond=None)
+        pts = xyz_cam[ground]
+        A = np.column_stack([np.ones(len(pts)), pts @ e1, pts @ e2])
+        b = depth[ground]
+        coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+        resid = b - A @ coef  # one refit without gross outliers (mistriangulated points)
+        mad = np.median(np.abs(resid - np.median(resid))) + 1e-9
+        keep = np.abs(resid) < 3.0 * 1.4826 * mad
+        if keep.sum() >= 10:
+            coef, *_ = np.linalg.lstsq(A[keep], b[keep], rcond=None)
         height = float(coef[0])  # the plane's depth straight below the camera
         return height if np.isfinite(height) and height > 0 else None
 
@@ -251,16 +323,15 @@ class ReferenceVO:
         Returns (M, 3) points in the odometry frame and a (M,) mask of points that pass the checks:
         in front of both cameras, reprojection < ransac_reproj_px, parallax > min_parallax_deg."""
         K = self._K
-        Pa = K @ a_from_odom[:3]
-        Pb = K @ b_from_odom[:3]
-        X = cv2.triangulatePoints(Pa, Pb, xa.T.astype(np.float64), xb.T.astype(np.float64))
+        X = cv2.triangulatePoints(K @ a_from_odom[:3], K @ b_from_odom[:3], xa.T.astype(np.float64),
+                                  xb.T.astype(np.float64))
         with np.errstate(divide="ignore", invalid="ignore"):
             xyz = (X[:3] / X[3]).T
         good = np.isfinite(xyz).all(axis=1)
         xyz_a = xyz @ a_from_odom[:3, :3].T + a_from_odom[:3, 3]
         xyz_b = xyz @ b_from_odom[:3, :3].T + b_from_odom[:3, 3]
         good &= (xyz_a[:, 2] > 0) & (xyz_b[:, 2] > 0)
-        tol = self.params.ransac_reproj_px
+        tol = self.params.ransac_reproj_px * self._px
         with np.errstate(divide="ignore", invalid="ignore"):
             for xyz_c, x in ((xyz_a, xa), (xyz_b, xb)):
                 proj = xyz_c[:, :2] / xyz_c[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
@@ -273,73 +344,158 @@ class ReferenceVO:
         good &= cosang < np.cos(np.radians(self.params.min_parallax_deg))
         return xyz, good
 
-    def _track(self, frame: Frame, feats: Features, xy: np.ndarray) -> Estimate:
-        p = self.params
+    def _project(self, cam_from_odom: np.ndarray, xyz_odom: np.ndarray, margin_px: float):
+        """Map points -> (M, 2) pixels under a pose and the (M,) mask of those in front and in view."""
+        K = self._K
+        pc = xyz_odom @ cam_from_odom[:3, :3].T + cam_from_odom[:3, 3]
+        front = pc[:, 2] > 1e-3
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = pc[:, :2] / pc[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+        w, h = self._calib.width_px, self._calib.height_px
+        inside = front & (uv[:, 0] > -margin_px) & (uv[:, 0] < w + margin_px) & \
+            (uv[:, 1] > -margin_px) & (uv[:, 1] < h + margin_px)
+        return uv, inside
+
+    def _match_map(self, feats: Features, xy: np.ndarray, predicted_odom_from_cam: np.ndarray, radius_px: float):
+        """Search by projection: (K, 2) (map row, feature) pairs."""
+        uv, visible = self._project(se3_inverse(predicted_odom_from_cam), self._map.xyz, radius_px)
+        rows = np.flatnonzero(visible)
+        pairs = match_by_projection(self._map.desc[rows], uv[rows], feats.descriptors, xy, radius_px,
+                                    self.params.max_hamming_bits, self.params.ratio)
+        pairs[:, 0] = rows[pairs[:, 0]]
+        return pairs
+
+    def _match_keyframe(self, feats: Features) -> np.ndarray:
+        """Descriptor-only matching to the last keyframe's points: (K, 2) (map row, feature) pairs."""
         kf = self._keyframe
-        m = match_descriptors(feats.descriptors, kf.descriptors, p.max_hamming_bits, p.ratio)
-        has3d = np.isfinite(kf.xyz_odom[m[:, 1], 0]) if len(m) else np.zeros(0, bool)
-        m3 = m[has3d]
+        m = match_descriptors(feats.descriptors, kf.descriptors, self.params.max_hamming_bits, self.params.ratio)
+        rows = kf.point_row[m[:, 1]] if len(m) else np.zeros(0, np.int64)
+        ok = rows >= 0
+        return np.column_stack([rows[ok], m[ok, 0]]).astype(np.int64)
+
+    def _track(self, frame: Frame, sensors: Sensors, feats: Features, xy: np.ndarray) -> Estimate:
+        p = self.params
+        predicted = self._last_pose @ self._velocity
         pose = None
-        if len(m3) >= p.min_pnp_inliers:
-            pose, inliers, cov = self._solve_pnp(kf.xyz_odom[m3[:, 1]], xy[m3[:, 0]])
-        if pose is None or len(inliers) < p.min_pnp_inliers:
+        # Widening search: the prediction's window, three times it, then descriptors alone.
+        for attempt in range(3):
+            if attempt < 2:
+                pairs = self._match_map(feats, xy, predicted, p.search_radius_px * self._px * (1 + 2 * attempt))
+            else:
+                pairs = self._match_keyframe(feats)
+            if len(pairs) >= p.min_pnp_inliers:
+                pose, inliers, cov = self._solve_pnp(self._map.xyz[pairs[:, 0]], xy[pairs[:, 1]], predicted, sensors)
+                if pose is not None and len(inliers) >= p.min_pnp_inliers:
+                    break
+                pose = None
+        if pose is None:
             return self._lost(frame)
+        tracked = pairs[inliers]
+        self._map.last_seen[tracked[:, 0]] = frame.index
         self._lost_frames = 0
         self._velocity = se3_inverse(self._last_pose) @ pose
         self._last_pose = pose
-        n_in = len(inliers)
+        kf = self._keyframe
+        n_in = len(tracked)
         if kf.n_tracked_ref == 0:
             kf.n_tracked_ref = n_in
-        baseline = np.linalg.norm(pose[:3, 3] - kf.odom_from_cam[:3, 3]) / kf.median_depth_m
+        baseline = np.linalg.norm(pose[:3, 3] - kf.odom_from_cam[:3, 3]) / self._median_depth(kf)
         weak = n_in < p.keyframe_tracked_fraction * kf.n_tracked_ref or n_in < p.min_tracked
         if (weak and baseline >= p.min_keyframe_baseline) or n_in < 1.5 * p.min_pnp_inliers \
                 or frame.index - kf.index >= p.max_keyframe_gap_frames:
-            self._new_keyframe(frame, feats, xy, m, m3[inliers], pose, cov)
+            self._new_keyframe(frame, sensors, feats, xy, tracked, pose, cov)
         total_cov = self._keyframe.cov_odom_m2 + cov
-        return self._estimate(frame, TrackingState.OK, pose, total_cov, n_in, feats.xy_px[m3[inliers, 0]],
-                              keyframe=self._keyframe.index)
+        return self._estimate(frame, TrackingState.OK, pose, total_cov, n_in, feats.xy_px[tracked[:, 1]],
+                              keyframe=self._keyframe.index, map_points=len(self._map))
 
-    def _solve_pnp(self, xyz_odom: np.ndarray, xy_px: np.ndarray):
-        """RANSAC PnP + LM refinement. Returns (odom_from_cam (4, 4), inlier indices, (3, 3) position
+    def _median_depth(self, kf: _Keyframe) -> float:
+        """Median depth of the keyframe's points along its optical axis, metres."""
+        rows = kf.point_row[kf.point_row >= 0]
+        if not len(rows):
+            return 1.0
+        cam_from_odom = se3_inverse(kf.odom_from_cam)
+        depth = self._map.xyz[rows] @ cam_from_odom[2, :3] + cam_from_odom[2, 3]
+        return float(np.median(depth))
+
+    def _solve_pnp(self, xyz_odom: np.ndarray, xy_px: np.ndarray, predicted_odom_from_cam: np.ndarray,
+                   sensors: Sensors):
+        """RANSAC PnP + LM refinement (then the gravity prior, when on). xyz_odom: (K, 3) map points,
+        xy_px: (K, 2) undistorted pixels. Returns (odom_from_cam (4, 4), inlier indices, (3, 3) position
         covariance m^2 in the odometry frame) or (None, [], None)."""
         p = self.params
         K = self._K
-        guess = se3_inverse(self._last_pose @ self._velocity)  # cam_from_odom, constant velocity
+        tol = p.ransac_reproj_px * self._px
+        guess = se3_inverse(predicted_odom_from_cam)  # cam_from_odom
         rvec0, _ = cv2.Rodrigues(guess[:3, :3])
         tvec0 = guess[:3, 3].reshape(3, 1).copy()
         ok, rvec, tvec, inliers = cv2.solvePnPRansac(
             xyz_odom, xy_px, K, None, rvec0.copy(), tvec0.copy(), useExtrinsicGuess=True,
-            iterationsCount=100, reprojectionError=p.ransac_reproj_px, confidence=0.999,
-            flags=cv2.SOLVEPNP_ITERATIVE)
+            iterationsCount=100, reprojectionError=tol, confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
         if not ok or inliers is None or len(inliers) < p.min_pnp_inliers:
             return None, [], None
         inliers = inliers.ravel()
         rvec, tvec = cv2.solvePnPRefineLM(xyz_odom[inliers], xy_px[inliers], K, None, rvec, tvec)
+        if p.gravity_prior and self._down_odom is not None:
+            rvec, tvec = self._level(rvec, tvec, xyz_odom[inliers], xy_px[inliers], self._down_cam(sensors))
         proj, jac = cv2.projectPoints(xyz_odom[inliers], rvec, tvec, K, None)
         resid = proj.reshape(-1, 2) - xy_px[inliers]
-        keep = np.linalg.norm(resid, axis=1) < p.ransac_reproj_px
+        keep = np.linalg.norm(resid, axis=1) < tol
         inliers = inliers[keep]
         R, _ = cv2.Rodrigues(rvec)
-        cam_from_odom = se3(R, tvec.ravel())
-        odom_from_cam = se3_inverse(cam_from_odom)
+        odom_from_cam = se3_inverse(se3(R, tvec.ravel()))
         # Covariance of the camera centre from the reprojection Jacobian (rvec, tvec) and residuals.
-        J = jac[:, :6].reshape(-1, 2, 6)[keep].reshape(-1, 6)
-        sigma2 = max(float(np.mean(resid[keep] ** 2)), 0.25**2)
+        J = jac[:, 3:6].reshape(-1, 2, 3)[keep].reshape(-1, 3)
+        sigma2 = max(float(np.mean(resid[keep] ** 2)), (0.25 * self._px) ** 2)
         try:
-            cov6 = np.linalg.inv(J.T @ J) * sigma2
+            cov_t = np.linalg.inv(J.T @ J) * sigma2
         except np.linalg.LinAlgError:
-            cov6 = np.eye(6)
+            cov_t = np.eye(3)
         # c = -R^T t; d c / d t = -R^T (the rotation term is second order for small angles).
-        cov_c = R.T @ cov6[3:, 3:] @ R
-        return odom_from_cam, inliers, cov_c
+        return odom_from_cam, inliers, R.T @ cov_t @ R
 
-    def _new_keyframe(self, frame: Frame, feats: Features, xy: np.ndarray, m: np.ndarray, m3_inl: np.ndarray,
+    def _level(self, rvec: np.ndarray, tvec: np.ndarray, xyz_odom: np.ndarray, xy_px: np.ndarray,
+               down_cam: np.ndarray):
+        """The gravity prior: rotate the PnP attitude by the smallest rotation that brings the odometry
+        frame's gravity onto the autopilot's (``down_cam`` (3,), camera frame), keeping yaw, then
+        re-fit the translation alone to the (K, 3) points and (K, 2) pixels (Gauss-Newton). Returns
+        (rvec, tvec) of cam_from_odom."""
+        R, _ = cv2.Rodrigues(rvec)
+        a = R @ self._down_odom
+        axis = np.cross(a, down_cam)
+        angle = np.arctan2(np.linalg.norm(axis), float(a @ down_cam))
+        if angle > 1e-9:
+            R = cv2.Rodrigues(axis / np.linalg.norm(axis) * angle)[0] @ R
+        K = self._K
+        t = tvec.ravel().astype(float).copy()
+        xyz_r = xyz_odom @ R.T
+        for _ in range(5):
+            pc = xyz_r + t
+            z = pc[:, 2]
+            r = np.concatenate([K[0, 0] * pc[:, 0] / z + K[0, 2] - xy_px[:, 0], K[1, 1] * pc[:, 1] / z + K[1, 2] - xy_px[:, 1]])
+            zero = np.zeros_like(z)
+            J = np.concatenate([np.column_stack([K[0, 0] / z, zero, -K[0, 0] * pc[:, 0] / z**2]),
+                                np.column_stack([zero, K[1, 1] / z, -K[1, 1] * pc[:, 1] / z**2])])
+            # Huber weights, so that an outlier PnP kept does not pull the translation.
+            w = np.minimum(1.0, 2.0 * self._px / np.maximum(np.abs(r), 1e-9))
+            step = np.linalg.lstsq(J * w[:, None], -r * w, rcond=None)[0]
+            t += step
+            if np.linalg.norm(step) < 1e-6:
+                break
+        return cv2.Rodrigues(R)[0], t.reshape(3, 1)
+
+    def _new_keyframe(self, frame: Frame, sensors: Sensors, feats: Features, xy: np.ndarray, tracked: np.ndarray,
                       pose: np.ndarray, cov: np.ndarray) -> None:
         kf = self._keyframe
         n = len(feats)
-        xyz = np.full((n, 3), np.nan)
-        xyz[m3_inl[:, 0]] = kf.xyz_odom[m3_inl[:, 1]]  # carried over: the scale anchor
-        # Earlier keyframe poses still referenced by features of the old keyframe, plus the old one.
+        point_row = np.full(n, -1)
+        point_row[tracked[:, 1]] = tracked[:, 0]
+        self._map.desc[tracked[:, 0]] = feats.descriptors[tracked[:, 1]]  # keep the appearance fresh
+        # Features seen by no map point: match to the old keyframe's pointless features, triangulate.
+        free = np.flatnonzero(point_row < 0)
+        kf_free = np.flatnonzero(kf.point_row < 0)
+        m = match_descriptors(feats.descriptors[free], kf.descriptors[kf_free], self.params.max_hamming_bits,
+                              self.params.ratio)
+        fresh = np.column_stack([free[m[:, 0]], kf_free[m[:, 1]]]) if len(m) else np.zeros((0, 2), np.int64)
         poses = list(kf.first_poses) + [kf.odom_from_cam]
         own = len(poses) - 1
         kf_first = np.full(len(kf.xy_px), own) if kf.first_pose_index is None else \
@@ -348,22 +504,43 @@ class ReferenceVO:
             np.where((kf.first_pose_index < 0)[:, None], kf.xy_px, kf.first_xy_px)
         first_index = np.full(n, -1)
         first_xy = xy.copy()
-        fresh = m[~np.isfinite(kf.xyz_odom[m[:, 1], 0]) & ~np.isfinite(xyz[m[:, 0], 0])]
         cam_from_odom = se3_inverse(pose)
         for k in np.unique(kf_first[fresh[:, 1]]) if len(fresh) else []:
             sel = fresh[kf_first[fresh[:, 1]] == k]
             pts, good = self._triangulate(se3_inverse(poses[k]), cam_from_odom, kf_first_xy[sel[:, 1]], xy[sel[:, 0]])
-            xyz[sel[good, 0]] = pts[good]
+            if good.any():
+                point_row[sel[good, 0]] = self._map.add(pts[good], feats.descriptors[sel[good, 0]], frame.index)
             # Not enough parallax yet: remember where the feature was first seen.
             first_index[sel[~good, 0]] = k
             first_xy[sel[~good, 0]] = kf_first_xy[sel[~good, 1]]
-        # Keep only the poses still referenced, and renumber.
         used = np.unique(first_index[first_index >= 0])
-        renumber = {int(k): i for i, k in enumerate(used)}
-        first_index = np.array([renumber.get(int(k), -1) for k in first_index])
-        self._keyframe = _Keyframe(frame.index, pose, xy, feats.descriptors, xyz, kf.cov_odom_m2 + cov,
+        renumber = np.full(len(poses), -1)
+        renumber[used] = np.arange(len(used))
+        first_index = np.where(first_index >= 0, renumber[np.maximum(first_index, 0)], -1)
+        self._update_ground_offset(pose, point_row, xy, sensors)
+        remap = self._map.prune(frame.index, self.params.map_max_age_frames)
+        point_row = np.where(point_row >= 0, remap[np.maximum(point_row, 0)], -1)
+        self._keyframe = _Keyframe(frame.index, pose, xy, feats.descriptors, point_row, kf.cov_odom_m2 + cov,
                                    first_pose_index=first_index, first_xy_px=first_xy,
                                    first_poses=[poses[int(k)] for k in used])
+
+    def _ground_offset_m(self) -> float:
+        """Height of the ground below above the barometer's zero (the take-off ground), metres: the
+        median over the last keyframes (0 before the first map: the vehicle starts above home)."""
+        return float(np.median(self._ground_offsets_m[-15:])) if self._ground_offsets_m else 0.0
+
+    def _update_ground_offset(self, pose: np.ndarray, point_row: np.ndarray, xy: np.ndarray,
+                              sensors: Sensors) -> None:
+        """Learn how far the ground below lies from the barometer's zero (the take-off ground), for the
+        scale of a restart: offset = baro altitude - the camera's height above the ground below it."""
+        seen = point_row >= 0
+        if seen.sum() < 100:
+            return
+        cam_from_odom = se3_inverse(pose)
+        xyz_cam = self._map.xyz[point_row[seen]] @ cam_from_odom[:3, :3].T + cam_from_odom[:3, 3]
+        height = self._ground_height(xyz_cam, xy[seen], self._down_cam(sensors))
+        if height is not None:
+            self._ground_offsets_m.append(float(sensors.baro_alt_m - height))
 
     def _lost(self, frame: Frame) -> Estimate:
         self._lost_frames += 1
