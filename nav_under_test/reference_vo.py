@@ -152,6 +152,7 @@ class ReferenceVO:
         self._px = calibration.width_px / _REFERENCE_WIDTH_PX  # pixel-threshold scale
         self._reset_counter = 0
         self._ground_offsets_m: list[float] = []  # barometric altitude minus height above the ground below
+        self._prev_frame_sensors: Sensors | None = None  # the last frame's, for the rolling shutter
         self._restart()
 
     def process(self, frame: Frame, sensors: Sensors) -> Estimate:
@@ -159,7 +160,8 @@ class ReferenceVO:
             raise RuntimeError("ReferenceVO.process called before reset()")
         gray = frame.image if frame.image.ndim == 2 else cv2.cvtColor(frame.image, cv2.COLOR_RGB2GRAY)
         feats = self._extractor.detect_and_compute(np.ascontiguousarray(gray))
-        xy = self._undistort(feats.xy_px)
+        xy = self._unroll(feats.xy_px, self._undistort(feats.xy_px), sensors)
+        self._prev_frame_sensors = sensors
         if self._keyframe is None:
             return self._initialise(frame, sensors, feats, xy)
         return self._track(frame, sensors, feats, xy)
@@ -174,6 +176,7 @@ class ReferenceVO:
         self._down_odom: np.ndarray | None = None  # (3,) gravity direction in the odometry frame
         self._init_ref: tuple | None = None  # (frame index, features, undistorted xy, sensors)
         self._last_pose: np.ndarray | None = None
+        self._last_sensors: Sensors | None = None  # at the last pose
         self._velocity: np.ndarray = np.eye(4)  # prev_from_current of the last step
         self._lost_frames = 0
 
@@ -187,6 +190,28 @@ class ReferenceVO:
         else:
             out = cv2.undistortPoints(pts, self._K, np.array(c.distortion), P=self._K)
         return out.reshape(-1, 2)
+
+    def _unroll(self, raw_xy_px: np.ndarray, xy_px: np.ndarray, sensors: Sensors) -> np.ndarray:
+        """Rolling-shutter compensation for rotation: each row is exposed at its own time, so in a
+        roll or a turn a global-shutter model misplaces features by tens of pixels. Rotate each
+        feature's bearing from its row's time to the middle row's (the frame's timestamp) with the
+        camera's angular rate from the autopilot's attitude change since the last frame. raw_xy_px:
+        (N, 2) pixels as the sensor read them (for the row), xy_px: (N, 2) undistorted. Returns the
+        (N, 2) undistorted pixels a global shutter at the frame time would have seen. The
+        translation during the readout is left alone: at constant velocity it is the same every
+        frame."""
+        c = self._calib
+        prev = self._prev_frame_sensors
+        if not c.line_time_s or prev is None or not len(xy_px):
+            return xy_px
+        # Angular rate in the camera frame: cam_prev_from_cam_cur = exp([w] dt).
+        rotvec = cv2.Rodrigues(self._cur_from_ref_rotation(prev, sensors).T)[0].ravel() * c.fps
+        dt = (raw_xy_px[:, 1] - (c.height_px - 1) / 2.0) * c.line_time_s  # (N,) s after the middle row
+        Kinv = np.linalg.inv(self._K)
+        bearing = np.column_stack([xy_px, np.ones(len(xy_px))]) @ Kinv.T
+        # First order: exp([w dt]) b ~ b + (w dt) x b (a few tenths of a degree at most).
+        bearing = bearing + np.cross(rotvec[None, :] * dt[:, None], bearing)
+        return (bearing[:, :2] / bearing[:, 2:3]) * [self._K[0, 0], self._K[1, 1]] + [self._K[0, 2], self._K[1, 2]]
 
     def _estimate(self, frame: Frame, state: TrackingState, pose=None, cov=None, n=0, kp=None, **info) -> Estimate:
         return Estimate(t_s=frame.t_s, state=state, odom_from_cam=pose, position_cov_m2=cov,
@@ -226,6 +251,7 @@ class ReferenceVO:
         self._keyframe = _Keyframe(frame.index, ref_from_cur, xy, feats.descriptors, point_row)
         self._down_odom = self._down_cam(ref_sensors)  # the odometry frame is the reference camera's
         self._last_pose = ref_from_cur
+        self._last_sensors = sensors
         self._velocity = np.eye(4)
         self._init_ref = None
         cov = np.eye(3) * 0.05**2
@@ -264,14 +290,17 @@ class ReferenceVO:
                 best = (score, cur_from_ref, xyz, good)
         if best is None or best[0] < 50:
             return None
-        # The homography's inliers are the ground; with the motion known, triangulate every match so
-        # that tree crowns and roofs (homography outliers: 9 px of extra parallax at 120 m) join the map.
+        # The map starts from the homography's inliers (the dominant plane: over forest, the crowns).
         score, cur_from_ref, xyz_in, good_in = best
         good = np.zeros(len(x_ref), bool)
         good[np.flatnonzero(inl)[good_in]] = True
         xyz = np.full((len(x_ref), 3), np.nan)
         xyz[np.flatnonzero(inl)] = xyz_in
-        height_vo = self._ground_height(xyz[good], x_ref[good], self._down_cam(ref_sensors))
+        # The scale needs the ground, which is mostly the homography's outliers when the crowns are
+        # its plane (16 m trees at 120 m: 8 px of extra parallax): with the motion known, every match
+        # that triangulates consistently counts for the ground height.
+        xyz_all, good_all = self._triangulate(np.eye(4), cur_from_ref, x_ref, x_cur)
+        height_vo = self._ground_height(xyz_all[good_all], x_ref[good_all], self._down_cam(ref_sensors))
         height_m = ref_sensors.baro_alt_m - self._ground_offset_m()
         if height_vo is None or height_m <= 1.0:
             return None
@@ -375,7 +404,10 @@ class ReferenceVO:
 
     def _track(self, frame: Frame, sensors: Sensors, feats: Features, xy: np.ndarray) -> Estimate:
         p = self.params
+        # Prediction: translation at constant velocity, rotation from the autopilot's attitude change
+        # (as a VIO takes it from the gyro): a turn's roll-in is a sudden rotation no model predicts.
         predicted = self._last_pose @ self._velocity
+        predicted[:3, :3] = self._last_pose[:3, :3] @ self._cur_from_ref_rotation(self._last_sensors, sensors).T
         pose = None
         # Widening search: the prediction's window, three times it, then descriptors alone.
         for attempt in range(3):
@@ -395,6 +427,7 @@ class ReferenceVO:
         self._lost_frames = 0
         self._velocity = se3_inverse(self._last_pose) @ pose
         self._last_pose = pose
+        self._last_sensors = sensors
         kf = self._keyframe
         n_in = len(tracked)
         if kf.n_tracked_ref == 0:
