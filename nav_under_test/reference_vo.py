@@ -1,19 +1,26 @@
 """The built-in reference monocular VO: ORB features, a local map of 3-D points, PnP tracking.
 
-How it works (ORB-SLAM's tracking front end, without its bundle adjustment and loop closing):
+How it works (ORB-SLAM's tracking front end, without its bundle adjustment and loop closing; the
+autopilot's attitude used as a VIO uses its gyro):
 
-1. Every frame: ORB features (nav_under_test.orb_features: 2000 / 8 levels / 1.15 / FAST 15,7).
+1. Every frame: ORB features (nav_under_test.orb_features: 2000 / 8 levels / 1.15 / FAST 15,7),
+   undistorted, then moved to where a global shutter at the frame time would have seen them: each
+   row's rotation since the middle row, from the AHRS's angular rate (a turn's roll-in otherwise
+   bends the image by tens of pixels and PnP loses most inliers).
 2. Initialisation: the first frame is the reference. Once the matches to it (the seed's ratio
    rule) have enough parallax, a RANSAC homography is fitted and decomposed (a nadir camera sees
-   near-planar ground, where the essential matrix degenerates); the decomposition whose
-   triangulated points lie in front of both cameras wins. Metric scale comes from the barometer:
-   the ground below the reference camera (a plane through the deepest points, so that tree crowns
-   and roofs do not count) lies ``baro_alt_m`` below it, along gravity as the autopilot gives it.
-3. Tracking: the points of the local map are projected with a constant-velocity prediction and
-   matched to the frame's features near their projection (search by projection, the seed's
-   ratio rule within the window); RANSAC PnP (2 px) and Levenberg-Marquardt refinement give the
-   camera pose. When the prediction is off, the window widens, then the frame is matched to the
-   last keyframe by descriptor alone.
+   near-planar ground, where the essential matrix degenerates); of the decompositions whose
+   rotation agrees with the AHRS's, the one with most points in front of both cameras wins.
+   Metric scale comes from the barometer: the ground below the reference camera (a plane through
+   the deepest triangulated matches, so that tree crowns and roofs do not count) lies
+   ``baro_alt_m`` below it, along gravity as the autopilot gives it.
+3. Tracking: the points of the local map are projected with a prediction (translation at constant
+   velocity, rotation from the AHRS's change) and matched to the frame's features near their
+   projection (search by projection, the seed's ratio rule within the window); RANSAC PnP (2 px)
+   and Levenberg-Marquardt give the pose. When the prediction is off, the window widens, then the
+   frame is matched to the last keyframe by descriptor alone. The gravity prior then takes roll and
+   pitch from the AHRS and re-fits the translation: over near-planar ground a small tilt and a
+   sideways shift look alike, and without it the tilt drifts.
 4. Keyframes: when the tracked points fall below a fraction of what the keyframe started with (and
    the baseline allows triangulation), the frame becomes a keyframe. Its features that match no map
    point are matched to the previous keyframe's and triangulated from where each was first seen, so

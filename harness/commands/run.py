@@ -20,6 +20,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--frames", type=int, help="fly only the first N frames")
     p.add_argument("--render-scale", type=float, help="render at this fraction of the camera mode's resolution")
     p.add_argument("--seed", type=int, help="override the scenario's master seed")
+    p.add_argument("--vocabulary", type=Path, metavar="FILE",
+                   help="ORB-SLAM3 navigator: a DBoW2 text vocabulary (e.g. ORBvoc.txt) instead of the "
+                        "harness-trained one ($PYORBSLAM3_VOCAB does the same)")
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--realtime", action="store_true",
@@ -42,6 +45,8 @@ def overrides_from_args(args: argparse.Namespace) -> dict:
         out.setdefault("camera", {})["render_scale"] = args.render_scale
     if args.seed is not None:
         out["seed"] = args.seed
+    if args.vocabulary:
+        out.setdefault("navigator", {}).setdefault("params", {})["vocabulary"] = str(args.vocabulary.resolve())
     if args.no_recording:
         out.setdefault("recording", {})["enabled"] = False
     if args.listen:

@@ -180,3 +180,23 @@ def test_settings_carry_the_papers_orb_settings_and_the_imu():
     assert "IMU." not in mono
     inertial = settings_text(calibration, OrbSlam3Params(mode="monocular_inertial"))
     assert "IMU.T_b_c1: !!opencv-matrix" in inertial and "IMU.Frequency: 200.0" in inertial
+
+
+@needs_orbslam3
+def test_run_vocabulary_option_hands_the_users_file_to_orbslam3(tmp_path):
+    """`harness run --vocabulary FILE`: the user's own ORBvoc.txt reaches ORB-SLAM3 (here one that is
+    not a vocabulary, so that the failure proves which file was loaded); for a navigator without a
+    vocabulary it is a one-line error, exit 2."""
+    bad = tmp_path / "my_orbvoc.txt"
+    bad.write_text("hello world\n")
+    cmd = [sys.executable, "-m", "harness", "run", str(SCENARIO), "--frames", "3", "--no-progress",
+           "--no-recording", "--vocabulary", str(bad)]
+    proc = subprocess.run(cmd + ["--out", str(tmp_path / "run")], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    failure = json.loads((tmp_path / "run" / "report.json").read_text())["run"]["navigator_failure"]
+    assert "not a DBoW2 text vocabulary" in failure["message"] and str(bad) in failure["message"], failure
+    proc = subprocess.run(cmd + ["--out", str(tmp_path / "ref"), "--navigator", "reference_vo"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "vocabulary" in proc.stderr, proc.stderr
