@@ -186,7 +186,7 @@ class CachedFrameSource(FrameSource):
         self.cache.ensure(n, progress=progress)
         self.frames_available = self.cache.frames_cached()
 
-    def _frames(self, start: int, stop: int | None) -> Iterator[SimFrame]:
+    def _frames(self, start: int, stop: int | None, pipelined: bool = False) -> Iterator[SimFrame]:
         """FrameSource._frames with the images read from the cache (FrameSource.frames prefetches
         them on its worker thread as it does renders)."""
         from nav_under_test.interface import Frame

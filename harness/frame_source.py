@@ -79,6 +79,8 @@ class FrameSource:
         self._body_from_cam = body_from_cam
         effects = scenario.camera.effects
         self._need_depth = bool(effects.rolling_shutter.enabled or effects.motion_blur.enabled)
+        # Reprojected rolling shutter and blur (and none at all) need one render, at the exposure middle.
+        self._one_render_per_frame = not self._need_depth or effects.sampling.method != "multi_render"
         self._workers: list = []  # (thread, stop event, queue) of running prefetchers
 
     def __len__(self) -> int:
@@ -117,21 +119,27 @@ class FrameSource:
     def frames(self, start: int = 0, stop: int | None = None, prefetch: bool = True) -> Iterator[SimFrame]:
         """Yield frames ``start`` .. ``stop - 1`` in order.
 
-        prefetch: render the next frame on a worker thread while the caller works on this one (the
-        renderer and the camera model release the GIL in OpenGL, OpenCV and numpy, so the two overlap
-        on two cores). At most one frame waits in the queue; the frames are the same either way,
-        because rendering never depends on what the navigator does.
+        prefetch: produce the next frames on worker threads while the caller works on this one: one
+        thread renders (OpenGL), one applies the camera model to the previous render, and the caller
+        runs the navigator, so the three overlap (OpenGL, OpenCV and numpy release the GIL). At most
+        one item waits between stages; the frames are the same either way, because rendering never
+        depends on what the navigator does.
         """
         if not prefetch:
             yield from self._frames(start, stop)
             return
+        yield from self._prefetched(self._frames(start, stop, pipelined=True), "frame-source")
+
+    def _prefetched(self, items: Iterator, name: str) -> Iterator:
+        """``items`` produced on a worker thread, one ahead of the consumer. A worker's exception is
+        raised in the consumer's thread; a consumer that stops early stops the worker."""
         q: queue.Queue = queue.Queue(maxsize=1)
         stop_event = threading.Event()
         done = object()
 
         def produce() -> None:
             try:
-                for item in self._frames(start, stop):
+                for item in items:
                     while not stop_event.is_set():
                         try:
                             q.put(item, timeout=0.1)
@@ -144,7 +152,7 @@ class FrameSource:
             except BaseException as exc:  # noqa: BLE001 - re-raised in the consumer's thread
                 q.put(exc)
 
-        worker = threading.Thread(target=produce, name="frame-source", daemon=True)
+        worker = threading.Thread(target=produce, name=name, daemon=True)
         self._workers.append((worker, stop_event, q))
         worker.start()
         try:
@@ -169,21 +177,39 @@ class FrameSource:
         if (worker, stop_event, q) in self._workers:
             self._workers.remove((worker, stop_event, q))
 
-    def _frames(self, start: int, stop: int | None) -> Iterator[SimFrame]:
+    def _frames(self, start: int, stop: int | None, pipelined: bool = False) -> Iterator[SimFrame]:
+        """The frames, rendered and captured. pipelined: when the camera model needs exactly one render
+        per frame (at the exposure middle), render on a thread of its own, one frame ahead."""
         sched = self.schedule
         stop = len(self) if stop is None else min(stop, len(self))
+        t_exp_s = [float(t) for t in sched.t_exposure_s[start:stop]]
+        renders = None
+        if pipelined and self._one_render_per_frame:
+            renders = self._prefetched(((t, self._render_at(t)) for t in t_exp_s), "frame-render")
         t_prev = sched.t_exposure_s[start - 1] if start > 0 else sched.t_exposure_s[0] - 1.0 / self.calibration.fps
-        for i in range(start, stop):
-            t_exp = float(sched.t_exposure_s[i])
-            t0 = time.perf_counter()
-            image = self.camera.capture(i, t_exp, self._render_at,
-                                        self.world_from_cam_at if self._need_depth else None)
-            render_ms = (time.perf_counter() - t0) * 1e3
-            sensors = self.sensors.at_frame(float(t_prev), t_exp)
-            frame = Frame(index=i, t_s=float(sched.t_stamp_s[i]), image=image, key=self.frame_key(i))
-            world_from_body = self._world_from_body[i]
-            yield SimFrame(frame, t_exp, world_from_body, world_from_body @ self._body_from_cam, sensors, render_ms)
-            t_prev = t_exp
+        try:
+            for i, t_exp in zip(range(start, stop), t_exp_s):
+                t0 = time.perf_counter()
+                render_at = self._render_at
+                if renders is not None:
+                    t_rendered, rendered = next(renders)
+
+                    def render_at(t: float, t_rendered=t_rendered, rendered=rendered):
+                        if t != t_rendered:
+                            raise RuntimeError(f"camera model asked for a render at {t} s, not at the exposure "
+                                               f"middle {t_rendered} s, with the render pipelined")
+                        return rendered
+                image = self.camera.capture(i, t_exp, render_at, self.world_from_cam_at if self._need_depth else None)
+                render_ms = (time.perf_counter() - t0) * 1e3
+                sensors = self.sensors.at_frame(float(t_prev), t_exp)
+                frame = Frame(index=i, t_s=float(sched.t_stamp_s[i]), image=image, key=self.frame_key(i))
+                world_from_body = self._world_from_body[i]
+                yield SimFrame(frame, t_exp, world_from_body, world_from_body @ self._body_from_cam, sensors,
+                               render_ms)
+                t_prev = t_exp
+        finally:
+            if renders is not None:
+                renders.close()
 
     def close(self) -> None:
         """Stop any prefetching worker (a frames() generator a caller left unfinished, e.g. after a

@@ -117,13 +117,9 @@ def match_descriptors(desc_query: np.ndarray, desc_train: np.ndarray, max_distan
     return arr[keep, :2].astype(np.int64)
 
 
-#: bits set in each byte value, for Hamming distances of packed descriptors
-_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
-
-
 def hamming(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
     """Row-wise Hamming distance of (K, 32) uint8 descriptors -> (K,) int bits."""
-    return _POPCOUNT[np.bitwise_xor(desc_a, desc_b)].sum(axis=-1, dtype=np.int32)
+    return np.bitwise_count(np.bitwise_xor(desc_a, desc_b)).sum(axis=-1, dtype=np.int32)
 
 
 def match_by_projection(point_desc: np.ndarray, point_uv_px: np.ndarray, feat_desc: np.ndarray,
@@ -141,15 +137,12 @@ def match_by_projection(point_desc: np.ndarray, point_uv_px: np.ndarray, feat_de
 
     if not len(point_uv_px) or not len(feat_xy_px):
         return np.zeros((0, 2), np.int64)
-    tree = cKDTree(feat_xy_px)
-    candidates = tree.query_ball_point(point_uv_px, r=radius_px)
-    counts = np.fromiter((len(c) for c in candidates), dtype=np.int64, count=len(candidates))
-    if counts.sum() == 0:
+    near = cKDTree(point_uv_px).sparse_distance_matrix(cKDTree(feat_xy_px), radius_px, output_type="ndarray")
+    if not len(near):
         return np.zeros((0, 2), np.int64)
-    pi = np.repeat(np.arange(len(candidates)), counts)
-    fi = np.fromiter((j for c in candidates for j in c), dtype=np.int64, count=int(counts.sum()))
+    pi, fi = near["i"].astype(np.int64), near["j"].astype(np.int64)
     d = hamming(point_desc[pi], feat_desc[fi])
-    # Best and second-best distance per point (pairs are grouped by point already).
+    # Best and second-best distance per point: sort by point, then by distance.
     order = np.lexsort((d, pi))
     pi, fi, d = pi[order], fi[order], d[order]
     first = np.flatnonzero(np.r_[True, pi[1:] != pi[:-1]])

@@ -1,7 +1,7 @@
-# The Quick start demo: 20 s over boreal terrain at 120 m AGL, 22 m/s, one 90-degree turn,
+# The Quick start demo: 18.5 s over boreal terrain at 120 m AGL, 22 m/s, one 90-degree turn,
 # full IMX477 resolution (2028x1520, 6 mm lens), the built-in reference VO, MAVLink to the sink.
 name: demo
-description: "Boreal terrain, 120 m AGL, 22 m/s: straight, a 90-degree right turn, straight (20 s)"
+description: "Boreal terrain, 120 m AGL, 22 m/s: straight, a 90-degree right turn, straight (18.5 s)"
 seed: 1
 terrain:
   kind: boreal
@@ -12,9 +12,9 @@ trajectory:
   altitude_reference: agl
   start: {position_m: [0.0, 0.0], altitude_m: 120.0, heading_deg: 0.0, speed_mps: 22.0}
   segments:
-    - {kind: straight, name: outbound, duration_s: 7.0}
+    - {kind: straight, name: outbound, duration_s: 6.0}
     - {kind: turn, name: turn, angle_deg: 90.0, bank_deg: 25.0}
-    - {kind: straight, name: crosswind, duration_s: 5.5}
+    - {kind: straight, name: crosswind, duration_s: 5.0}
 camera:
   mode: 2028x1520
   lens_mm: 6

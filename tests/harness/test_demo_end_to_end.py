@@ -48,7 +48,7 @@ def test_the_report_holds_the_seed_versions_and_a_gate_per_criterion(demo_run):
     assert "llvmpipe" in report["versions"]["gl_renderer"]
     assert {c["name"] for c in report["gate"]["criteria"]} == {"coverage >= 0.95", "ate_rmse_pct_distance <= 2.0"}
     assert all(c["verdict"] == "pass" for c in report["gate"]["criteria"])
-    assert report["run"]["frames_run"] == report["run"]["frames_scheduled"] == 602
+    assert report["run"]["frames_run"] == report["run"]["frames_scheduled"] == 557  # 18.5 s at 30 fps
     assert report["score"]["coverage"]["ratio"] >= 0.95
     assert "demo" in (out / "report.md").read_text()
 
