@@ -134,8 +134,11 @@ def evo_results(tmp_path_factory):
             errors = np.load(io.BytesIO(z.read("error_array.npy")))
         return name, (stats, errors)
 
+    # The first evo command creates ~/.evo; run it alone, or the parallel ones race to mkdir it.
+    first, *rest = CASES
+    results = dict([run(first)])
     with ThreadPoolExecutor(max_workers=3) as pool:
-        results = dict(pool.map(run, CASES))
+        results.update(pool.map(run, rest))
     return files, results
 
 
