@@ -28,6 +28,7 @@ from __future__ import annotations
 import ipaddress
 import os
 import queue
+import signal
 import subprocess
 import sys
 import threading
@@ -153,9 +154,16 @@ class NetworkHost:
         env = dict(os.environ)
         paths = [p for p in sys.path if p and os.path.isdir(p)]  # what a spawned multiprocessing child gets
         env["PYTHONPATH"] = os.pathsep.join(paths + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        self._log_file = open(self.log_path, "a", buffering=1)
+        user_command = getattr(self.section, "client_command", None)
+        if user_command:  # the user's own pipeline as the frame client, in a process group of its own
+            command = user_command.replace("{connect}", f"127.0.0.1:{port}")
+            self._log_file.write(f"[harness] starting the client command: {command}\n")
+            self._proc = subprocess.Popen(command, shell=True, stdin=subprocess.DEVNULL, stdout=self._log_file,
+                                          stderr=subprocess.STDOUT, env=env, start_new_session=True)
+            return
         cmd = [sys.executable, "-u", "-m", "nav_under_test.frame_client", "--connect", f"127.0.0.1:{port}",
                "--name", "local frame client", "--connect-timeout", f"{self.LOCAL_CONNECT_TIMEOUT_S:g}"]
-        self._log_file = open(self.log_path, "a", buffering=1)
         self._log_file.write(f"[harness] starting {' '.join(cmd)}\n")
         self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log_file,
                                       stderr=subprocess.STDOUT, env=env)
@@ -422,7 +430,13 @@ class NetworkHost:
                 except subprocess.TimeoutExpired:
                     pass
             if proc.poll() is None:
-                proc.kill()
+                if getattr(self.section, "client_command", None):
+                    try:  # the shell and everything the user's command started
+                        os.killpg(proc.pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+                else:
+                    proc.kill()
                 proc.wait(5.0)
         if self._log_file is not None:
             self._log_file.close()

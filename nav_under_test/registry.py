@@ -47,7 +47,9 @@ class NavigatorSection(BaseModel):
     transport, docs/frame_transport.md); None takes the navigator class's ``ISOLATION`` (default
     "in_process"). timeout_s: longest time one frame may take (subprocess and network isolation).
     listen: "HOST:PORT" where a network host waits for an external frame client (a Jetson); None
-    starts a local frame client on 127.0.0.1.
+    starts a local frame client on 127.0.0.1: the built-in Python one, or ``client_command``, a
+    shell command that runs the user's own pipeline as the frame client (docs/frame_transport.md),
+    ``{connect}`` replaced by the HOST:PORT it must connect to.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -57,11 +59,22 @@ class NavigatorSection(BaseModel):
     isolation: Literal["in_process", "subprocess", "network"] | None = None
     timeout_s: float = Field(30.0, gt=0.0)
     listen: str | None = Field(None, pattern=r"^[^:\s]+:\d{1,5}$")
+    client_command: str | None = Field(None, min_length=1)
 
     @property
     def resolved_isolation(self) -> str:
         """The isolation this navigator runs with."""
         return self.isolation or getattr(navigator_class(self.kind), "ISOLATION", "in_process")
+
+    @model_validator(mode="after")
+    def _validate_client_command(self) -> "NavigatorSection":
+        if self.client_command is not None:
+            if self.isolation != "network" or self.listen is not None:
+                raise ValueError("client_command needs isolation: network and no listen address (the harness "
+                                 "starts the command on this machine)")
+            if "{connect}" not in self.client_command:
+                raise ValueError("client_command must contain {connect} (the HOST:PORT the client connects to)")
+        return self
 
     @model_validator(mode="after")
     def _validate_params(self) -> "NavigatorSection":

@@ -267,3 +267,41 @@ def test_failed_client_still_writes_the_report(tmp_path):
     assert report["sink"]["link"]["messages"] >= 5
     for name in ("report.md", "junit.xml", "sink_report.json", "mavlink.tlog", "gt.tum", "est.tum"):
         assert (tmp_path / "run" / name).exists(), name
+
+
+def test_a_client_command_runs_the_users_pipeline_as_the_frame_client(tmp_path):
+    """navigator.client_command: the harness starts the user's own program (here the Python client
+    under another name, as a C++ pipeline would be started) and it speaks the frame transport."""
+    from harness.runner import run_scenario
+
+    n = 32
+    command = f"{sys.executable} -u -m nav_under_test.frame_client --connect {{connect}} --name user-pipeline"
+    scenario = _tiny_scenario(tmp_path, {"kind": "reference_vo", "isolation": "network", "client_command": command},
+                              render_scale=0.2)
+    run_scenario(scenario, tmp_path / "run", max_frames=n, progress=False)
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert report["run"]["frames_run"] == n and report["run"]["navigator_failure"] is None
+    ok = report["run"]["states"].get("OK", 0)
+    assert ok > 0 and report["sink"]["link"]["by_type"]["VISION_POSITION_ESTIMATE"] == ok
+    log = (tmp_path / "run" / "navigator.log").read_text()
+    assert "starting the client command" in log and "user-pipeline" in log
+
+
+def test_a_client_command_that_fails_is_a_recorded_failure(tmp_path):
+    from harness.runner import run_scenario
+
+    scenario = _tiny_scenario(tmp_path, {"kind": "reference_vo", "isolation": "network",
+                                         "client_command": "echo no such pipeline {connect}; exit 3"})
+    result = run_scenario(scenario, tmp_path / "run", max_frames=8, progress=False)
+    failure = json.loads((tmp_path / "run" / "report.json").read_text())["run"]["navigator_failure"]
+    assert result.exit_code == 1 and failure["kind"] == "exit" and "code 3" in failure["message"], failure
+    assert "no such pipeline 127.0.0.1:" in (tmp_path / "run" / "navigator.log").read_text()
+
+
+def test_client_command_needs_network_isolation_and_the_connect_placeholder(tmp_path):
+    from harness.errors import HarnessError
+
+    with pytest.raises(HarnessError, match="navigator: client_command needs isolation: network"):
+        _tiny_scenario(tmp_path, {"kind": "reference_vo", "client_command": "x {connect}"})
+    with pytest.raises(HarnessError, match="client_command must contain"):
+        _tiny_scenario(tmp_path, {"kind": "reference_vo", "isolation": "network", "client_command": "x"})
