@@ -37,6 +37,16 @@ class SimFrame:
     render_ms: float
 
 
+def _replay(t_rendered_s: float, rendered):
+    """A render_at for the camera model that hands back a render made ahead, at ``t_rendered_s``."""
+    def render_at(t_s: float):
+        if t_s != t_rendered_s:
+            raise RuntimeError(f"camera model asked for a render at {t_s} s, not at the exposure middle "
+                               f"{t_rendered_s} s, with the render pipelined")
+        return rendered
+    return render_at
+
+
 def _seed(master: int, stream: int) -> int:
     """Independent, reproducible sub-seeds of the scenario's master seed, one per stage."""
     return int(np.random.SeedSequence([int(master), int(stream)]).generate_state(1)[0])
@@ -190,15 +200,7 @@ class FrameSource:
         try:
             for i, t_exp in zip(range(start, stop), t_exp_s):
                 t0 = time.perf_counter()
-                render_at = self._render_at
-                if renders is not None:
-                    t_rendered, rendered = next(renders)
-
-                    def render_at(t: float, t_rendered=t_rendered, rendered=rendered):
-                        if t != t_rendered:
-                            raise RuntimeError(f"camera model asked for a render at {t} s, not at the exposure "
-                                               f"middle {t_rendered} s, with the render pipelined")
-                        return rendered
+                render_at = self._render_at if renders is None else _replay(*next(renders))
                 image = self.camera.capture(i, t_exp, render_at, self.world_from_cam_at if self._need_depth else None)
                 render_ms = (time.perf_counter() - t0) * 1e3
                 sensors = self.sensors.at_frame(float(t_prev), t_exp)

@@ -198,6 +198,16 @@ class ReferenceVO:
             out = cv2.undistortPoints(pts, self._K, np.array(c.distortion), P=self._K)
         return out.reshape(-1, 2)
 
+    def _pixels(self, xyz_cam: np.ndarray) -> np.ndarray:
+        """(N, 3) points or rays in the camera frame -> (N, 2) pinhole pixels (inf/NaN behind)."""
+        K = self._K
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return xyz_cam[:, :2] / xyz_cam[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+
+    def _rays(self, xy_px: np.ndarray) -> np.ndarray:
+        """(N, 2) undistorted pixels -> (N, 3) rays (x, y, 1) in the camera frame."""
+        return np.column_stack([xy_px, np.ones(len(xy_px))]) @ np.linalg.inv(self._K).T
+
     def _unroll(self, raw_xy_px: np.ndarray, xy_px: np.ndarray, sensors: Sensors) -> np.ndarray:
         """Rolling-shutter compensation for rotation: each row is exposed at its own time, so in a
         roll or a turn a global-shutter model misplaces features by tens of pixels. Rotate each
@@ -214,11 +224,10 @@ class ReferenceVO:
         # Angular rate in the camera frame: cam_prev_from_cam_cur = exp([w] dt).
         rotvec = cv2.Rodrigues(self._cur_from_ref_rotation(prev, sensors).T)[0].ravel() * c.fps
         dt = (raw_xy_px[:, 1] - (c.height_px - 1) / 2.0) * c.line_time_s  # (N,) s after the middle row
-        Kinv = np.linalg.inv(self._K)
-        bearing = np.column_stack([xy_px, np.ones(len(xy_px))]) @ Kinv.T
+        bearing = self._rays(xy_px)
         # First order: exp([w dt]) b ~ b + (w dt) x b (a few tenths of a degree at most).
         bearing = bearing + np.cross(rotvec[None, :] * dt[:, None], bearing)
-        return (bearing[:, :2] / bearing[:, 2:3]) * [self._K[0, 0], self._K[1, 1]] + [self._K[0, 2], self._K[1, 2]]
+        return self._pixels(bearing)
 
     def _estimate(self, frame: Frame, state: TrackingState, pose=None, cov=None, n=0, kp=None, **info) -> Estimate:
         return Estimate(t_s=frame.t_s, state=state, odom_from_cam=pose, position_cov_m2=cov,
@@ -242,8 +251,7 @@ class ReferenceVO:
             return self._estimate(frame, TrackingState.NOT_INITIALIZED)
         # Parallax from translation only: take out the rotation the autopilot measured between the frames.
         cur_from_ref = self._cur_from_ref_rotation(ref_sensors, sensors)
-        rays = np.column_stack([ref_xy[m[:, 1]], np.ones(len(m))]) @ np.linalg.inv(self._K).T @ cur_from_ref.T
-        derotated = rays[:, :2] / rays[:, 2:3] * [self._K[0, 0], self._K[1, 1]] + [self._K[0, 2], self._K[1, 2]]
+        derotated = self._pixels(self._rays(ref_xy[m[:, 1]]) @ cur_from_ref.T)
         flow = np.median(np.linalg.norm(xy[m[:, 0]] - derotated, axis=1))
         if flow < p.init_min_parallax_px * self._px:
             return self._estimate(frame, TrackingState.NOT_INITIALIZED, matches=len(m))
@@ -370,8 +378,7 @@ class ReferenceVO:
         tol = self.params.ransac_reproj_px * self._px
         with np.errstate(divide="ignore", invalid="ignore"):
             for xyz_c, x in ((xyz_a, xa), (xyz_b, xb)):
-                proj = xyz_c[:, :2] / xyz_c[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
-                good &= np.linalg.norm(proj - x, axis=1) < tol
+                good &= np.linalg.norm(self._pixels(xyz_c) - x, axis=1) < tol
             ca = -a_from_odom[:3, :3].T @ a_from_odom[:3, 3]
             cb = -b_from_odom[:3, :3].T @ b_from_odom[:3, 3]
             ra = xyz - ca
@@ -382,11 +389,9 @@ class ReferenceVO:
 
     def _project(self, cam_from_odom: np.ndarray, xyz_odom: np.ndarray, margin_px: float):
         """Map points -> (M, 2) pixels under a pose and the (M,) mask of those in front and in view."""
-        K = self._K
         pc = xyz_odom @ cam_from_odom[:3, :3].T + cam_from_odom[:3, 3]
         front = pc[:, 2] > 1e-3
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = pc[:, :2] / pc[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+        uv = self._pixels(pc)
         w, h = self._calib.width_px, self._calib.height_px
         inside = front & (uv[:, 0] > -margin_px) & (uv[:, 0] < w + margin_px) & \
             (uv[:, 1] > -margin_px) & (uv[:, 1] < h + margin_px)
