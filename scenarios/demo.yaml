@@ -20,6 +20,9 @@ camera:
   lens_mm: 6
   fps: 30
 navigator: {kind: reference_vo}
+# One llvmpipe thread: the render, the camera model and the navigator already run on threads of
+# their own on 2 cores (back to back: 200 s against 219 s with two rasterizer threads).
+renderer: {threads: 1}
 gate:
   criteria:
     - "coverage >= 0.95"
