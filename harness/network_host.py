@@ -76,6 +76,7 @@ class NetworkHost:
         listen = getattr(section, "listen", None)
         self.local = listen is None
         self.listen_address = LOCAL_LISTEN if self.local else listen
+        self.client_command = getattr(section, "client_command", None)  # a user's frame client, or None
         self.image_encoding = ft.ImageEncoding.RAW
         self.jpeg_quality = ft.DEFAULT_JPEG_QUALITY
         self.peer: str | None = None
@@ -155,9 +156,8 @@ class NetworkHost:
         paths = [p for p in sys.path if p and os.path.isdir(p)]  # what a spawned multiprocessing child gets
         env["PYTHONPATH"] = os.pathsep.join(paths + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
         self._log_file = open(self.log_path, "a", buffering=1)
-        user_command = getattr(self.section, "client_command", None)
-        if user_command:  # the user's own pipeline as the frame client, in a process group of its own
-            command = user_command.replace("{connect}", f"127.0.0.1:{port}")
+        if self.client_command:  # the user's own pipeline as the frame client, in a process group of its own
+            command = self.client_command.replace("{connect}", f"127.0.0.1:{port}")
             self._log_file.write(f"[harness] starting the client command: {command}\n")
             self._proc = subprocess.Popen(command, shell=True, stdin=subprocess.DEVNULL, stdout=self._log_file,
                                           stderr=subprocess.STDOUT, env=env, start_new_session=True)
@@ -430,7 +430,7 @@ class NetworkHost:
                 except subprocess.TimeoutExpired:
                     pass
             if proc.poll() is None:
-                if getattr(self.section, "client_command", None):
+                if self.client_command:
                     try:  # the shell and everything the user's command started
                         os.killpg(proc.pid, signal.SIGKILL)
                     except ProcessLookupError:

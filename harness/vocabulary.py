@@ -49,6 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from harness.cache_files import cache_root, file_lock, write_text_atomic
 from harness.errors import HarnessError
+from nav_under_test.orb_features import hamming
 
 #: part of the cache key: bump whenever a change of this module changes the trained output
 VOCAB_CODE_VERSION = 1
@@ -235,9 +236,7 @@ def _as_u64(descriptors: np.ndarray) -> np.ndarray:
 
 def _hamming(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamming distances, bits: a (M, 4) uint64 with b (M, C, 4) -> (M, C) int32; or b (M, 4) -> (M,)."""
-    if b.ndim == 3:
-        return np.bitwise_count(a[:, None, :] ^ b).sum(axis=2, dtype=np.int32)
-    return np.bitwise_count(a ^ b).sum(axis=1, dtype=np.int32)
+    return hamming(a[:, None, :], b) if b.ndim == 3 else hamming(a, b)
 
 
 def _hamming_chunked(pts: np.ndarray, centres: np.ndarray) -> np.ndarray:

@@ -111,10 +111,15 @@ def match_descriptors(desc_query: np.ndarray, desc_train: np.ndarray, max_distan
     if not rows:
         return np.zeros((0, 2), np.int64)
     arr = np.array(rows)
-    order = np.argsort(arr[:, 2], kind="stable")
-    _, first = np.unique(arr[order, 1], return_index=True)
-    keep = np.sort(order[first])
-    return arr[keep, :2].astype(np.int64)
+    return _closest_per_train(arr[:, :2].astype(np.int64), arr[:, 2])
+
+
+def _closest_per_train(pairs: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """(K, 2) (query, train) pairs with (K,) distances -> the pairs where each train index keeps only
+    its closest query (ties: the earlier pair), in their original order."""
+    order = np.argsort(dist, kind="stable")
+    _, first = np.unique(pairs[order, 1], return_index=True)
+    return pairs[np.sort(order[first])]
 
 
 def hamming(desc_a: np.ndarray, desc_b: np.ndarray) -> np.ndarray:
@@ -151,10 +156,4 @@ def match_by_projection(point_desc: np.ndarray, point_uv_px: np.ndarray, feat_de
     second_d = np.where(has_second, d[np.minimum(first + 1, len(d) - 1)], np.iinfo(np.int32).max)
     ok = (best_d < max_distance_bits) & (second_d > ratio * best_d)
     pairs = np.column_stack([pi[first][ok], fi[first][ok]])
-    dist = best_d[ok]
-    if not len(pairs):
-        return np.zeros((0, 2), np.int64)
-    # One point per feature: the closest wins.
-    order = np.argsort(dist, kind="stable")
-    _, keep = np.unique(pairs[order, 1], return_index=True)
-    return pairs[np.sort(order[keep])].astype(np.int64)
+    return _closest_per_train(pairs, best_d[ok])  # one point per feature: the closest wins
