@@ -64,3 +64,21 @@ def test_vtol_stepped_descent_at_85_kmh():
         alt = float(name.split("_")[1][:-1])
         assert traj.agl_m(np.linspace(a + 8, b - 8, 20)) == pytest.approx(np.full(20, alt), abs=0.01)
     assert sum(1 for name, _, _ in traj.legs if "loiter" in name) == 3
+
+
+def test_the_papers_whole_mission_is_66_48_km_at_85_kmh_in_four_altitude_steps():
+    """scenarios/vtol_stepped_altitude_66km.yaml is the seed paper's mission at its length: 66.48 km
+    (over its own terrain: the legs follow the ground at constant AGL), 85 km/h, four steps at
+    250/200/150/100 m AGL, and at 30 fps the ~84,400 frames docs/scaling.md's arithmetic uses."""
+    from harness.scenario import load_scenario
+    from terrains import make_terrain
+
+    scenario = load_scenario(SCENARIOS / "vtol_stepped_altitude_66km.yaml")
+    terrain = make_terrain(scenario.terrain, texel_m=1.0)
+    traj = build_trajectory(scenario.trajectory, terrain.height_m)
+    assert traj.path_length_m == pytest.approx(66_480.0, rel=1e-3)
+    speed = np.linalg.norm(traj.velocity_world_mps(np.linspace(10, traj.duration_s - 10, 400))[:, :2], axis=1)
+    assert np.median(speed) == pytest.approx(85 / 3.6, abs=0.1)
+    steps = [name for name, _, _ in traj.legs if "loiter" not in name]
+    assert steps == ["step_250m", "step_200m", "step_150m", "step_100m"]
+    assert scenario.camera.fps == 30 and traj.duration_s * 30 == pytest.approx(84_430, abs=30)
