@@ -4,7 +4,9 @@ Kinds, in the order a person asks "what went wrong":
 
 - ``worst_error``: the frame of the largest position error (the score's headline alignment);
 - ``navigator_failed``: the frame in flight when the navigator crashed, hung or exited;
-- ``tracking_lost``: each frame where tracking went from OK to RECENTLY_LOST / LOST / NO_OUTPUT;
+- ``tracking_lost``: each frame where tracking went from OK to RECENTLY_LOST / LOST / NO_OUTPUT (frames a
+  real-time navigator dropped, a newer frame replacing them before it started on them, are passed over:
+  OK, DROPPED, OK is no loss);
 - ``reset``: each frame where the navigator's reset_counter changed (its odometry frame jumped);
 - ``link_check``: for each MAVLink check that failed or warned, the first offending sample.
 
@@ -21,8 +23,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 KINDS = ("worst_error", "navigator_failed", "tracking_lost", "reset", "link_check")
-#: tracking states that count as lost (harness.run.runner's per-frame states)
-LOST_STATES = frozenset({"RECENTLY_LOST", "LOST", "NO_OUTPUT", "DROPPED"})
+#: tracking states that count as lost (harness.run.runner's per-frame states; DROPPED, a real-time frame the
+#: navigator never started on, is no state of its tracking and is passed over)
+LOST_STATES = frozenset({"RECENTLY_LOST", "LOST", "NO_OUTPUT"})
 #: at most this many bookmarks of one kind (a navigator that loses track every other frame)
 MAX_PER_KIND = 50
 
@@ -85,6 +88,8 @@ def find_bookmarks(frames: list[dict], *, error_frame: np.ndarray | None = None,
     prev_state, prev_reset = None, None
     for r in frames:
         state, reset = r.get("state"), r.get("reset_counter")
+        if state == "DROPPED":
+            continue
         if state in LOST_STATES and prev_state == "OK":
             lost.append(Bookmark("tracking_lost", int(r["index"]), float(r["t_s"]), f"tracking {state} (was OK)"))
         if reset is not None and prev_reset is not None and reset != prev_reset:

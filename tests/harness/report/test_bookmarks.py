@@ -37,3 +37,12 @@ def test_a_clean_run_has_only_its_worst_error_and_links_name_the_frame():
     assert bookmark_fragment(marks[0]) == "#when=frame@2"
     assert open_command("runs/demo", 1) == "harness open runs/demo --bookmark 1"
     assert find_bookmarks([]) == []
+
+
+def test_frames_a_realtime_navigator_dropped_are_no_tracking_loss():
+    # OK, DROPPED, OK: the navigator never started on the dropped frame, its tracking never changed;
+    # OK, DROPPED, LOST: lost where the navigator said so, not where it skipped a frame
+    states = ["OK", "OK", "DROPPED", "OK", "DROPPED", "DROPPED", "LOST", "OK"]
+    marks = find_bookmarks(_frames(states), frame_t_s=np.arange(8) / 30.0)
+    assert [(b.kind, b.frame) for b in marks] == [("tracking_lost", 6)]
+    assert marks[0].label == "tracking LOST (was OK)"
