@@ -171,10 +171,14 @@ class Recording:
         self._frame_t: dict[int, float] = {}
         self._lossless = _LosslessWindow(lossless_frames) if lossless_frames > 0 else None
         self._last_state: str | None = None
+        self._last_tracking: str | None = None  # the last state of a frame the navigator worked on (not DROPPED)
         self._last_reset: int | None = None
         self._landmarks_world: np.ndarray | None = None
         self.video_bytes = 0
         self.frames_logged = 0
+        #: where the video's samples came from: "camera" (the camera codec's own stream), "recording" (the
+        #: frames encoded here), "camera, then recording" (a frame came without its sample), None (no frame)
+        self.video_source: str | None = None
         rec = self._rec
         rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         k = np.array([[c.fx_px * self._sx, 0.0, c.cx_px * self._sx], [0.0, c.fy_px * self._sy, c.cy_px * self._sy],
@@ -260,9 +264,11 @@ class Recording:
             rec.log("/checks/tracking", rr.StateChange(state=[state]))
             level = "INFO" if state in ("OK", "NOT_INITIALIZED") else "WARN"
             rec.log("/log/navigator", rr.TextLog(f"tracking {state}", level=level))
-            if self._last_state == "OK" and state != "OK":
-                bookmark = "tracking lost"
             self._last_state = state
+        if state != "DROPPED":  # a frame the navigator never started on (real time) says nothing of its tracking
+            if self._last_tracking == "OK" and state != "OK":
+                bookmark = "tracking lost"
+            self._last_tracking = state
         if reset_counter is not None:
             if self._last_reset is not None and reset_counter != self._last_reset:
                 rec.log("/log/navigator", rr.TextLog(f"navigator reset (reset_counter {reset_counter})", level="WARN"))
@@ -273,7 +279,15 @@ class Recording:
         self.frames_logged += 1
 
     def _log_video(self, index: int, image: np.ndarray, encoded: EncodedSample | None) -> None:
-        samples = [encoded] if encoded is not None else self._encode(index, image)
+        """The camera's own sample when it came with the frame, else the frame encoded here. One stream
+        never mixes the two: once a frame came without its sample (a run from a frame cache entry that kept
+        none), the camera's next samples predict from the camera's own pictures, which the viewer's decoder
+        then holds only as this encoder coded them (drift until the camera's next keyframe, and a
+        reference the two encoders may lay out differently), so every later frame is encoded here too."""
+        use_own = encoded is not None and self._encoder is None
+        samples = [encoded] if use_own else self._encode(index, image)
+        self.video_source = ("camera" if use_own and self.video_source in (None, "camera")
+                             else "recording" if self.video_source in (None, "recording") else "camera, then recording")
         for s in samples:
             t = self._frame_t.get(s.index)
             if t is None:

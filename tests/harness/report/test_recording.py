@@ -218,6 +218,39 @@ def test_a_camera_codecs_own_samples_are_logged_unchanged(tmp_path):
     assert isinstance(own[0], EncodedSample) and own[0].keyframe
 
 
+def test_a_frame_without_its_camera_sample_switches_the_stream_to_the_recordings_own_encoder(tmp_path):
+    # frames 0-2 come with the camera's samples, frame 3 without (a cache entry that kept none): from 3 on the
+    # recording encodes every frame itself, since the camera's frame 4 predicts from the camera's frame 3, which
+    # the viewer only has as the recording's encode of it
+    enc = H264Encoder(160, 120)
+    rec = Recording(tmp_path / "r.rrd", CAL, recording_id="mixed", image_scale=1.0)
+    own = [enc.encode(i, _scene(i))[0] for i in range(5)]
+    for i in range(5):
+        rec.log_frame(i, i / 30.0, np.eye(4), _scene(i), state="OK", encoded=None if i == 3 else own[i])
+    rec.close()
+    logged = video_samples(tmp_path / "r.rrd")
+    assert [f for f, _, _ in logged] == list(range(5))
+    assert [d for _, d, _ in logged[:3]] == [s.data for s in own[:3]]
+    assert logged[3][2] and logged[4][1] != own[4].data  # the recording's own stream, from a keyframe
+    assert rec.video_source == "camera, then recording"
+    decoded = decode_samples([d for _, d, _ in logged])
+    assert len(decoded) == 5
+    for i, image in enumerate(decoded):
+        assert np.abs(image.astype(int) - _scene(i)).mean() < 6.0, f"frame {i} does not decode to what was seen"
+
+
+def test_frames_a_realtime_navigator_dropped_keep_no_lossless_frames_as_a_tracking_loss(tmp_path):
+    rec = Recording(tmp_path / "r.rrd", CAL, recording_id="dropped", image_scale=0.5, lossless_frames=1)
+    for i, state in enumerate(["OK", "OK", "DROPPED", "OK", "OK", "DROPPED", "LOST", "OK"]):
+        rec.log_frame(i, i / 30.0, np.eye(4), _scene(i), state=state)
+    rec.close()
+    assert rec.video_source == "recording"
+    # only the loss at 6 (and the frame before it): the drops at 2 and 5 are no change of the tracking
+    assert sorted(f for f, _ in column(tmp_path / "r.rrd", "/lossless/image", "EncodedImage:blob")) == [5, 6]
+    lane = [s for _, s in column(tmp_path / "r.rrd", "/checks/tracking", "StateChange:state")]
+    assert len(lane) == 6  # the lane still shows every drop: OK 0, DROPPED 2, OK 3, DROPPED 5, LOST 6, OK 7
+
+
 def test_features_come_from_the_navigators_info_or_its_keypoints():
     pose = np.eye(4)
     split = Estimate(0.0, TrackingState.OK, pose, keypoints_px=np.zeros((4, 2)),
