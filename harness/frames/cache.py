@@ -12,6 +12,10 @@ camera, sensors and renderer sections, and the source of the modules that render
 harness/flight/* (the vibration that shakes the camera included), the contract's lens distortion,
 terrains/*), and of the entry format (CACHE_FORMAT, also in the manifest: an entry of
 another format is never read).
+With a stream codec on (camera.effects.compression h264 / h265) an entry also keeps the coded samples that
+left the encoder with each frame (``000042.samples``, write_samples; the manifest says ``"samples": true``),
+so a run from the cache hands the recording the camera's own stream, as a live run does; an entry written
+before it kept them gives none, and the recording encodes the delivered frames itself (harness.report.recording).
 An entry is rendered into a temporary folder and renamed into place when complete, under a lock file,
 so a crash never leaves half an entry and two processes never render the same one at once.
 ``CachedFrameSource`` is a FrameSource whose frames come from the cache (rendered once on first use).
@@ -24,6 +28,7 @@ import hashlib
 import json
 import os
 import shutil
+import struct
 import time
 from pathlib import Path
 from typing import Iterator
@@ -31,6 +36,7 @@ from typing import Iterator
 import cv2
 import numpy as np
 
+from harness.camera.video_codec import EncodedSample
 from harness.core.cache_files import cache_root, file_lock
 from harness.core.errors import HarnessError
 from harness.frames.source import FrameSource, SimFrame
@@ -98,6 +104,53 @@ def read_frame(path: str | Path) -> np.ndarray:
     return image
 
 
+#: a sample's header in a .samples file: its frame index (int64), keyframe (uint8), length in bytes (uint32)
+_SAMPLE_HEADER = struct.Struct("<qBI")
+
+
+def samples_file(index: int) -> str:
+    """The file of the coded samples that left the camera's encoder with frame ``index`` ("000042.samples")."""
+    return f"{index:06d}.samples"
+
+
+def write_samples(path: Path, samples) -> None:
+    """A frame's coded samples (EncodedSample, in decode order) -> one file: per sample its header
+    (_SAMPLE_HEADER) and its bytes."""
+    with open(path, "wb") as f:
+        for s in samples:
+            f.write(_SAMPLE_HEADER.pack(int(s.index), int(bool(s.keyframe)), len(s.data)))
+            f.write(bytes(s.data))
+
+
+def read_samples(path: str | Path) -> tuple[EncodedSample, ...]:
+    """A file written by write_samples -> its samples in order (a frame with none has no file: ())."""
+    try:
+        blob = Path(path).read_bytes()
+    except FileNotFoundError:
+        return ()
+    except OSError as exc:
+        raise HarnessError(f"{path}: cannot read the cached samples ({exc})") from exc
+    out, at = [], 0
+    while at < len(blob):
+        if at + _SAMPLE_HEADER.size > len(blob):
+            raise HarnessError(f"{path}: truncated sample header at byte {at}")
+        index, key, n = _SAMPLE_HEADER.unpack_from(blob, at)
+        at += _SAMPLE_HEADER.size
+        if at + n > len(blob):
+            raise HarnessError(f"{path}: sample of frame {index} truncated ({len(blob) - at} of {n} bytes)")
+        out.append(EncodedSample(index, blob[at:at + n], bool(key)))
+        at += n
+    return tuple(out)
+
+
+def write_delivered(folder: Path, sim: SimFrame) -> None:
+    """One delivered frame into a cache entry's folder: its image (write_frame) and, when the camera's
+    codec emitted samples with it, those (write_samples)."""
+    write_frame(folder / frame_file(sim.frame.index), sim.frame.image)
+    if sim.encoded:
+        write_samples(folder / samples_file(sim.frame.index), sim.encoded)
+
+
 def _write_png(path: Path, image: np.ndarray) -> None:
     """(H, W, 3) RGB or (H, W) grey uint8 -> a lossless PNG (colour stored as RGB, as cv2 writes BGR)."""
     out = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
@@ -133,6 +186,16 @@ class FrameCache:
     def image_path(self, index: int) -> Path:
         return self.folder / frame_file(index)
 
+    def samples_path(self, index: int) -> Path:
+        return self.folder / samples_file(index)
+
+    def keeps_samples(self) -> bool:
+        """True when the entry holds the camera codec's samples (its manifest says ``"samples": true``)."""
+        try:
+            return json.loads((self.folder / "manifest.json").read_text()).get("samples") is True
+        except (OSError, ValueError, AttributeError):
+            return False
+
     def ensure(self, n_frames: int, progress: bool = False, fill=None) -> Path:
         """Make the cache hold frames 0 .. n_frames - 1 (render them, if it does not, into a temporary
         folder renamed into place when complete, under the entry's lock).
@@ -152,7 +215,9 @@ class FrameCache:
             try:
                 t0 = time.perf_counter()
                 filled = (fill or functools.partial(self.render_serial, progress=progress))(tmp, n_frames)
-                manifest = {**filled, "scenario": self.scenario.name, "key": self.key, "format": CACHE_FORMAT,
+                # every fill writes a frame's samples beside it (write_delivered) when the camera streams
+                manifest = {**filled, "samples": self.scenario.camera.effects.compression.streamed,
+                            "scenario": self.scenario.name, "key": self.key, "format": CACHE_FORMAT,
                             "render_s": time.perf_counter() - t0}
                 (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
                 old = self.folder.with_name(f"{self.key}.old-{os.getpid()}")
@@ -165,7 +230,7 @@ class FrameCache:
         return self.folder
 
     def render_serial(self, folder: Path, n_frames: int, progress: bool = False) -> dict:
-        """Render frames 0 .. n_frames - 1 (at most the scenario's) in order into ``folder`` (write_frame);
+        """Render frames 0 .. n_frames - 1 (at most the scenario's) in order into ``folder`` (write_delivered);
         {"frames": how many}."""
         source = FrameSource(self.scenario)
         try:
@@ -176,7 +241,7 @@ class FrameCache:
 
                 frames = tqdm(frames, total=n, unit="frame", desc=f"render {self.scenario.name}")
             for sim in frames:
-                write_frame(folder / frame_file(sim.frame.index), sim.frame.image)
+                write_delivered(folder, sim)
         finally:
             source.close()
         return {"frames": n}
@@ -207,6 +272,7 @@ class CachedFrameSource(FrameSource):
         self._fill = fill
         self.cache.ensure(n, progress=progress, fill=fill)
         self.frames_available = self.cache.frames_cached()
+        self.samples_kept = self.cache.keeps_samples()
 
     def origin(self) -> dict:
         """{"kind": "cache", "key", "folder", "manifest": how the entry was rendered (frames, mode, workers,
@@ -227,15 +293,17 @@ class CachedFrameSource(FrameSource):
         if stop > self.frames_available:
             self.cache.ensure(stop, fill=self._fill)
             self.frames_available = self.cache.frames_cached()
+            self.samples_kept = self.cache.keeps_samples()
         t_prev = sched.t_exposure_s[start - 1] if start > 0 else sched.t_exposure_s[0] - 1.0 / self.calibration.fps
         for i in range(start, stop):
             t_exp = float(sched.t_exposure_s[i])
             t0 = time.perf_counter()
             image = read_frame(self.cache.image_path(i))
+            encoded = read_samples(self.cache.samples_path(i)) if self.samples_kept else ()
             read_ms = (time.perf_counter() - t0) * 1e3
             sensors = self.sensors.at_frame(float(t_prev), t_exp, t_exp + self.arrival_delay_s)
             frame = Frame(index=i, t_s=float(sched.t_stamp_s[i]), image=image, key=self.frame_key(i))
             wfb = self.world_from_body_at_frames(i, i + 1)[0]
-            yield SimFrame(frame, t_exp, wfb, wfb @ self._body_from_cam, sensors, read_ms,
+            yield SimFrame(frame, t_exp, wfb, wfb @ self._body_from_cam, sensors, read_ms, encoded=encoded,
                            delivery_delay_s=self.codec_delay_s)
             t_prev = t_exp

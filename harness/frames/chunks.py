@@ -39,7 +39,7 @@ import time
 from pathlib import Path
 
 from harness.core.ray_session import ray_session
-from harness.frames.cache import CachedFrameSource, FrameCache, frame_file, write_frame
+from harness.frames.cache import CachedFrameSource, FrameCache, write_delivered
 from harness.frames.source import FrameSource
 from harness.scenario import Scenario, allow_plugins
 
@@ -78,7 +78,7 @@ def render_chunk(payload: dict, start: int, stop: int) -> dict:
         source.camera.resume(start)
         entering = source.camera.carried_state()
         for sim in source.frames(start, stop, prefetch=False):
-            write_frame(folder / frame_file(sim.frame.index), sim.frame.image)
+            write_delivered(folder, sim)
         end = source.camera.carried_state()
     finally:
         source.close()
@@ -150,7 +150,7 @@ class ChunkedRender:
         render_ms = camera_ms = 0.0
         try:
             for sim in frames:
-                write_frame(folder / frame_file(sim.frame.index), sim.frame.image)
+                write_delivered(folder, sim)
                 render_ms += sim.timing.get("render_ms") or 0.0
                 camera_ms += sim.timing.get("camera_ms") or 0.0
         finally:

@@ -1,5 +1,5 @@
-"""The frame cache's entry format: one uncompressed .npy a frame, read back bit for bit as delivered, and an
-entry of another format (the PNG entries before it) never read as valid."""
+"""The frame cache's entry format: one uncompressed .npy a frame, read back bit for bit as delivered, the camera
+codec's samples beside it, and an entry of another format (the PNG entries before it) never read as valid."""
 
 from __future__ import annotations
 
@@ -9,8 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from harness.camera.video_codec import EncodedSample
 from harness.core.errors import HarnessError
-from harness.frames.cache import CACHE_FORMAT, FrameCache, frame_file, read_frame, write_frame
+from harness.frames.cache import (
+    CACHE_FORMAT,
+    FrameCache,
+    frame_file,
+    read_frame,
+    read_samples,
+    samples_file,
+    write_frame,
+    write_samples,
+)
 from harness.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -46,3 +56,18 @@ def test_an_entry_of_another_format_is_not_read(tmp_path):
     assert cache.frames_cached() == 0
     manifest.write_text(json.dumps({"frames": 5, "key": cache.key, "format": CACHE_FORMAT}))
     assert cache.frames_cached() == 5
+
+
+def test_a_frames_codec_samples_read_back_bit_for_bit_and_a_truncated_file_is_refused(tmp_path):
+    samples = (EncodedSample(7, b"\x00\x00\x00\x01\x67key", True), EncodedSample(5, b"", False),
+               EncodedSample(6, bytes(range(256)) * 3, False))
+    path = tmp_path / samples_file(7)
+    assert path.name == "000007.samples"
+    write_samples(path, samples)
+    assert read_samples(path) == samples
+    assert read_samples(tmp_path / samples_file(8)) == ()  # a frame the codec emitted nothing with
+    blob = path.read_bytes()
+    for cut in (5, len(blob) - 1):
+        (tmp_path / "cut.samples").write_bytes(blob[:cut])
+        with pytest.raises(HarnessError, match="truncated"):
+            read_samples(tmp_path / "cut.samples")

@@ -34,8 +34,8 @@ def _scenario(**effects):
     return load_scenario(ROOT / "scenarios" / "demo.yaml", {"camera": {"render_scale": 0.125, "effects": effects}})
 
 
-def _hashes(folder: Path) -> dict:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("*.npy"))}
+def _hashes(folder: Path, pattern: str = "*.npy") -> dict:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob(pattern))}
 
 
 def test_chunks_cover_the_frames_in_order():
@@ -71,6 +71,11 @@ def test_a_parallel_render_is_the_serial_render_bit_for_bit(tmp_path, effects, m
     a, b = _hashes(serial.folder), _hashes(parallel.folder)
     assert len(a) == FRAMES
     assert a == b
+    # a stream codec's samples are kept beside the frames (the recording logs them), the same bytes either way
+    streamed = scenario.camera.effects.compression.streamed
+    assert manifest["samples"] is streamed
+    sa, sb = _hashes(serial.folder, "*.samples"), _hashes(parallel.folder, "*.samples")
+    assert sa == sb and len(sa) == (FRAMES if streamed else 0)
     assert not list(parallel.folder.parent.glob("*.tmp-*"))  # the entry was renamed into place whole
 
 
