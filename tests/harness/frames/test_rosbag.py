@@ -55,6 +55,12 @@ def test_every_topic_reads_back_with_its_counts_stamps_and_an_image_bit_for_bit(
     scenario, sims, baro = flown
     info = write_dataset(scenario, tmp_path / kind, kind)
     assert info.manifest["bag"] == bag and (tmp_path / kind / bag).exists()
+    if kind == "rosbag2":  # an MCAP bag: rosbag2's metadata and one .mcap file, MCAP's magic at its start
+        files = sorted(p.name for p in (tmp_path / kind / bag).iterdir())
+        assert "metadata.yaml" in files and "storage_identifier: mcap" in \
+            (tmp_path / kind / bag / "metadata.yaml").read_text()
+        (mcap,) = (tmp_path / kind / bag).glob("*.mcap")
+        assert mcap.read_bytes()[:8] == b"\x89MCAP0\r\n"
     msgs = _messages(tmp_path / kind / bag)
     n = len(sims)
     imu = np.concatenate([s.sensors.imu for s in sims])
