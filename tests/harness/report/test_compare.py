@@ -5,6 +5,7 @@ joint recording read back with rerun's API, report.html opened offline, `harness
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from html.parser import HTMLParser
@@ -132,6 +133,35 @@ def test_harness_open_puts_the_viewer_at_a_bookmark(runs):
         client.quit()
     with pytest.raises(Exception, match="no bookmark 99"):
         bookmark_frame(root / "b" / "report.json", "99")
+
+
+def test_the_docs_screenshot_script_shoots_the_recording_in_the_real_viewer(runs, tmp_path):
+    # scripts/recording_screenshots.py as docs/recording.md runs it: Xvfb for --screenshot-to, the headless
+    # viewer at the bookmark; skipped where its Debian packages are missing (the script would install them)
+    import shutil
+
+    if not (shutil.which("xvfb-run") and shutil.which("ffmpeg") and
+            Path("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json").exists()):
+        pytest.skip("needs xvfb, ffmpeg and mesa-vulkan-drivers (docs/recording.md, Screenshots)")
+    import cv2
+
+    root, _, _ = runs
+    proc = subprocess.run([sys.executable, "scripts/recording_screenshots.py", str(root / "b"), "--out",
+                           str(tmp_path / "shots"), "--settle-s", "4"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=400)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    shown = json.loads(proc.stdout)
+    worst = next(b for b in json.loads((root / "b" / "report.json").read_text())["bookmarks"]
+                 if b["kind"] == "worst_error")
+    assert shown["frame"] == shown["viewer_time"] == worst["frame"]
+    names = {Path(f).name for f in shown["files"]}
+    # the whole window as it opens, and every shot docs/recording.md shows (the comparison's aside): a view
+    # renamed or gone would leave the docs' screenshot stale
+    shown_in_docs = set(re.findall(r"images/recording/([a-z0-9_]+\.png)", (ROOT / "docs" / "recording.md").read_text()))
+    assert "overview.png" in names and shown_in_docs - {"compare.png"} <= names, shown_in_docs - names
+    for f in shown["files"]:
+        image = cv2.imread(f)
+        assert image is not None and image.shape[1] > 100 and image.std() > 5.0, f"{f} is blank"
 
 
 def test_compare_refuses_a_folder_that_is_not_a_run(runs, tmp_path):

@@ -12,7 +12,7 @@ import pytest
 
 from harness.frames.cache import CachedFrameSource, read_frame
 from harness.frames.source import FrameSource
-from harness.report.rrd_contents import column, video_samples
+from harness.report.rrd_contents import column, read_contents, video_samples
 from harness.report.video import decode_samples
 from harness.run.runner import run_scenario
 from harness.scenario import load_scenario
@@ -57,7 +57,8 @@ def test_the_recording_logs_the_cameras_own_stream(run):
 @pytest.fixture(scope="module")
 def cached_runs(tmp_path_factory):
     """The same scenario flown twice from one frame cache entry: as rendered (its samples kept), then with the
-    entry's manifest saying it kept none (an entry written before the cache kept them), lossless frames on."""
+    entry's manifest saying it kept none (an entry written before the cache kept them), lossless frames and
+    the ground-truth landmarks on."""
     root = tmp_path_factory.mktemp("cached_codec_run")
     cache_dir = root / "cache"
     run_scenario(_scenario(), root / "with_samples", max_frames=FRAMES, progress=False,
@@ -69,7 +70,8 @@ def cached_runs(tmp_path_factory):
     assert manifest["samples"] is True and len(list(folder.glob("*.samples"))) == FRAMES
     del manifest["samples"]
     (folder / "manifest.json").write_text(json.dumps(manifest))
-    run_scenario(_scenario(lossless_frames=2), root / "without_samples", max_frames=FRAMES, progress=False,
+    run_scenario(_scenario(lossless_frames=2, gt_landmarks=True), root / "without_samples", max_frames=FRAMES,
+                 progress=False,
                  source_factory=lambda s: CachedFrameSource(s, max_frames=FRAMES, cache_dir=cache_dir))
     return root, folder
 
@@ -100,3 +102,13 @@ def test_a_cache_entry_without_samples_still_gives_the_recording_the_frames_as_v
     for f, blob in kept:
         png = cv2.imdecode(np.asarray(np.ravel(blob), dtype=np.uint8), cv2.IMREAD_COLOR)
         assert np.array_equal(cv2.cvtColor(png, cv2.COLOR_BGR2RGB), delivered[f]), f"frame {f} is not lossless"
+
+
+def test_the_scenarios_landmark_switch_reprojects_ground_truth_into_every_frame(cached_runs):
+    root, _ = cached_runs
+    c = read_contents(root / "without_samples" / "recording.rrd")
+    assert c.rows[("/world/landmarks", True)] == 1
+    points = column(root / "without_samples" / "recording.rrd", "/world/drone/camera/image/features/landmarks_gt",
+                    "Points2D:positions")
+    assert [f for f, _ in points] == list(range(FRAMES)) and all(len(p) > 0 for _, p in points)
+    assert not read_contents(root / "with_samples" / "recording.rrd").entities("/world/landmarks")
