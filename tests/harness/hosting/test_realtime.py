@@ -235,6 +235,9 @@ def test_full_small_realtime_run(tmp_path):
     assert rt["frames_delivered"] + rt["frames_skipped_by_harness"] == 30 and rt["frames_dropped_by_navigator"] > 0
     assert run["states"].get("DROPPED", 0) == rt["frames_dropped_by_navigator"] + rt["frames_skipped_by_harness"]
     assert run["states"]["OK"] == rt["frames_processed"]
+    # the navigator tracked every frame it worked on: its drops are no tracking loss to bookmark
+    assert set(run["states"]) == {"OK", "DROPPED"}
+    assert [b for b in report["bookmarks"] if b["kind"] == "tracking_lost"] == []
     assert rt["latency_ms"]["n"] > 0 and rt["latency_ms"]["mean"] >= 60.0
     assert report["metrics"]["realtime_drop_ratio"] == rt["drop_ratio"]
     assert "local frame client" in (tmp_path / "run" / "navigator.log").read_text()
