@@ -26,7 +26,10 @@ IMU's gyro used as a VIO uses it, the autopilot's attitude for gravity):
    sideways shift look alike, and without it the tilt drifts (5 deg in 1.5 s on the demo). Gravity is
    the VO's own: levelled on the accelerometer in steady flight and carried by the gyro through
    manoeuvres (_Gravity); the autopilot's tilt only at the start, as its filter is pulled towards
-   wings-level in a turn (by most of the bank) and recovers over tens of seconds after it.
+   wings-level in a turn (by most of the bank) and recovers over tens of seconds after it. A map
+   started on the autopilot's tilt takes the VO's first levelling as a correction of its own gravity
+   (_regravitate), not as a tilt of the camera against the map (a sideways step of the height times
+   the difference).
 4. Keyframes: when the tracked points fall below a fraction of what the keyframe started with (and
    the baseline allows triangulation), the frame becomes a keyframe. Its features that match no map
    point are matched to the previous keyframe's and triangulated from where each was first seen, so
@@ -41,7 +44,9 @@ IMU's gyro used as a VIO uses it, the autopilot's attitude for gravity):
    ground fitted below it (as in 2) is compared with the barometric height (GroundHeightScale,
    nav_under_test/metric_scale.py), and the poses sent are the map's increments times that scale
    (MetricOdometry: no jumps). The ground offset learnt for a restart uses the corrected height.
-7. Covariance (nav_under_test/vo_covariance.py): each pose's from its PnP residuals and Jacobian, plus
+7. Covariance (nav_under_test/vo_covariance.py): each pose's from its PnP residuals and Jacobian, with
+   the tilt the gravity prior fixed carried by its error since the map's origin (``ahrs_tilt_sigma_deg``,
+   ``level_tilt_sigma_deg``, ``gyro_bias_sigma_dps``: over flat ground about the height times it), plus
    the drift since (re)initialisation: the keyframes' pose errors as a random walk (the seed's σ√N),
    their yaw errors turning the later displacement, the odometry frame's tilt (the autopilot's gravity
    at initialisation, ``ahrs_tilt_sigma_deg``) and the yaw error of turns (``yaw_error_per_turn``)
@@ -126,7 +131,14 @@ class ReferenceVoParams(BaseModel):
     scale_drift_per_sqrt_s: float = Field(0.01, ge=0, description="relative random walk of the map's scale")
     ahrs_tilt_sigma_deg: float = Field(0.7, ge=0, description=
         "the autopilot's roll/pitch error, deg, in the covariance: the odometry frame's gravity is its, at "
-        "initialisation (the harness's consumer AHRS; the ORB-SLAM3 bridge's default too)")
+        "initialisation (the harness's consumer AHRS; the ORB-SLAM3 bridge's default too), and the gravity "
+        "prior's tilt until the VO's own levelling")
+    level_tilt_sigma_deg: float = Field(0.2, ge=0, description=
+        "the tilt error of gravity levelled on the accelerometer, deg, in the covariance: its bias over g "
+        "(the harness's consumer MEMS part: 3 mg after calibration, 0.17 deg), which averaging does not remove")
+    gyro_bias_sigma_dps: float = Field(0.05, ge=0, description=
+        "the gyro's bias, deg/s, in the covariance: it tilts the gravity the gyro carries between levellings "
+        "(the harness's consumer MEMS part: 0.005 deg/s/degC over 10 degC)")
     # The three yaw terms below are given for the 2028 px reference width and scale with the pixel's
     # size, as the pixel thresholds do; measured at half resolution on four boreal flights that are not
     # the demo (benchmarks/vo_error_model.py prints them at 2028 px).
@@ -187,6 +199,10 @@ class _Inertial:
     #: use it (the autopilot's tilt after steady flight, or that tilt carried by the gyro since)
     down_cam: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
     down_trusted: bool = False
+    #: the 1-sigma tilt error of down_cam per axis relative to the map origin's, rad, and down's error
+    #: coefficients (alpha, beta) at this frame (_Gravity)
+    down_tilt_sigma_rad: float = 0.0
+    down_error_coeffs: tuple[float, float] = (1.0, 0.0)
 
 
 class _Gravity:
@@ -207,7 +223,15 @@ class _Gravity:
 
     The autopilot's own tilt is not used after the start: its filter levels on the same accelerometer,
     which a turn's centripetal acceleration pulls towards wings-level by most of the bank, and its
-    integrator winds up, so it recovers over tens of seconds after the turn."""
+    integrator winds up, so it recovers over tens of seconds after the turn.
+
+    The tilt error of that down, per axis, is tracked as e = alpha a + beta b + the gyro's: a the
+    autopilot's tilt error at the start (sigma ``ahrs_tilt_sigma_deg``), b the accelerometer's levelling
+    error (its bias, the same at every levelling: ``level_tilt_sigma_deg``), the gyro's bias
+    (``gyro_bias_sigma_dps``) summed linearly for as long as the gyro carries down; a levelling of gain k
+    takes e to (1 - k) e + k b. What moves a frame's PnP position is the error relative to the map's
+    origin (``mark_origin``: the odometry frame's down is the down of then), e - e_origin:
+    ``relative_tilt_sigma_rad``. Without an IMU it is the autopilot's tilt sigma (its error wanders)."""
 
     G_MPS2 = 9.80665
 
@@ -219,6 +243,37 @@ class _Gravity:
         self._down_g: np.ndarray | None = None   # (3,) gravity in the gyro's frame g
         self._levelled = False                    # down comes from the accelerometer (not the AHRS at start)
         self._trusted = True
+        self._alpha, self._beta = 1.0, 0.0       # e's coefficients on a and b (class docstring)
+        self._gyro_rad = 0.0                      # the gyro's part of e since the origin, rad (linear)
+        self._origin = (1.0, 0.0)                 # (alpha, beta) at the map's origin
+        self._no_imu = False
+        self.first_levelling_now = False          # this update levelled on the accelerometer for the first time
+
+    @property
+    def down_g(self) -> np.ndarray | None:
+        """(3,) gravity in the gyro's frame g, or None before the first update with an IMU."""
+        return None if self._down_g is None else self._down_g.copy()
+
+    @property
+    def error_coeffs(self) -> tuple[float, float]:
+        """(alpha, beta) of down's error now (class docstring)."""
+        return self._alpha, self._beta
+
+    def mark_origin(self, coeffs: tuple[float, float]) -> None:
+        """The map starts: its odometry frame's down is the down whose error_coeffs were ``coeffs`` (the
+        reference frame's, a few frames back); the gyro's part counts from now."""
+        self._origin = coeffs
+        self._gyro_rad = 0.0
+
+    @property
+    def relative_tilt_sigma_rad(self) -> float:
+        """The 1-sigma tilt error of down relative to the map origin's, per axis, rad."""
+        p = self._p
+        if self._no_imu:
+            return float(np.radians(p.ahrs_tilt_sigma_deg))
+        a0, b0 = self._origin
+        return float(np.hypot((self._alpha - a0) * np.radians(p.ahrs_tilt_sigma_deg),
+                              (self._beta - b0) * np.radians(p.level_tilt_sigma_deg)) + self._gyro_rad)
 
     def update(self, t_s: float, imu: np.ndarray, ned_from_body: np.ndarray,
                g_from_body: np.ndarray | None, velocity_body_mps: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
@@ -228,8 +283,12 @@ class _Gravity:
         p = self._p
         ahrs_down = ned_from_body.T @ np.array([0.0, 0.0, 1.0])
         imu = np.asarray(imu, dtype=float).reshape(-1, 7)
+        self._no_imu = g_from_body is None
+        self.first_levelling_now = False
         if g_from_body is None:
             return ahrs_down, True
+        if np.isfinite(self._t_s):
+            self._gyro_rad += np.radians(p.gyro_bias_sigma_dps) * max(0.0, t_s - self._t_s)
         if self._down_g is None:
             self._down_g = g_from_body @ ahrs_down
         if len(imu):
@@ -254,7 +313,10 @@ class _Gravity:
                 gain = 1.0 if not self._levelled else min(1.0, (t_s - self._t_s) / p.gravity_level_s)
                 down = self._down_g + gain * (measured - self._down_g)
                 self._down_g = down / np.linalg.norm(down)
+                self.first_levelling_now = not self._levelled
                 self._levelled = self._trusted = True
+                self._alpha, self._beta = (1.0 - gain) * self._alpha, (1.0 - gain) * self._beta + gain
+                self._gyro_rad *= 1.0 - gain
             elif not self._levelled:
                 self._trusted = False   # the autopilot's tilt at a start in a manoeuvre: not levelled
         self._t_s = t_s
@@ -347,7 +409,10 @@ class ReferenceVO:
         g_from_body = self._gyro.at(frame.t_s, sensors.imu)
         down_body, trusted = self._gravity.update(frame.t_s, sensors.imu, sensors.attitude_ned_from_body, g_from_body,
                                                   self._velocity_body_mps)
-        sensors = _Inertial(frame.t_s, sensors, g_from_body, self._calib.body_from_cam[:3, :3].T @ down_body, trusted)
+        if self._gravity.first_levelling_now:
+            self._regravitate()
+        sensors = _Inertial(frame.t_s, sensors, g_from_body, self._calib.body_from_cam[:3, :3].T @ down_body, trusted,
+                            self._gravity.relative_tilt_sigma_rad, self._gravity.error_coeffs)
         xy = self._unroll(feats.xy_px, self._undistort(feats.xy_px), sensors)
         self._prev_frame_sensors = sensors
         if self._keyframe is None:
@@ -355,6 +420,23 @@ class ReferenceVO:
         else:
             estimate = self._track(frame, sensors, feats, xy)
         return self._metric(estimate) if self.params.baro_scale else estimate
+
+    def _regravitate(self) -> None:
+        """The VO's first levelling on the accelerometer replaced the autopilot's tilt it started from: that
+        says where gravity is, not that the camera moved against its map. So the map's gravity (the
+        odometry frame's down) takes the same correction, carried into the map by the last tracked pose
+        and its gyro attitude, rather than the next PnP tilting the camera against the map by the
+        difference (at 120 m a 0.4 deg difference is a 0.8 m step sideways)."""
+        last, inertial = self._last_pose, self._last_sensors
+        if self._down_odom is None or last is None or inertial is None or inertial.g_from_body is None:
+            return
+        odom_from_g = last[:3, :3] @ self._calib.body_from_cam[:3, :3].T @ inertial.g_from_body.T
+        down = odom_from_g @ self._gravity.down_g
+        self._down_odom = down / np.linalg.norm(down)
+        self._gravity.mark_origin(self._gravity.error_coeffs)
+        if self._drift is not None:
+            self._drift.down_odom = self._down_odom
+            self._drift.tilt_var_rad2 = np.radians(self.params.level_tilt_sigma_deg) ** 2
 
     def _metric(self, estimate: Estimate) -> Estimate:
         """The estimate with the map's scale kept on the barometer: the map's pose (map metres, scaled once
@@ -479,6 +561,7 @@ class ReferenceVO:
             return self._estimate(frame, TrackingState.NOT_INITIALIZED, matches=len(m))
         ref_from_cur, xyz_ref, inlier, scale_var = result
         self._down_odom = self._down_cam(ref_sensors)  # the odometry frame is the reference camera's
+        self._gravity.mark_origin(ref_sensors.down_error_coeffs)
         if p.gravity_prior and sensors.down_trusted:
             # Solved as every later frame will be (the tilt the autopilot's, position and yaw fitted to
             # the new map): the homography's own tilt differs from the autopilot's by tenths of a degree,
@@ -759,18 +842,21 @@ class ReferenceVO:
         inliers = inliers[keep]
         R, _ = cv2.Rodrigues(rvec)
         odom_from_cam = se3_inverse(se3(R, tvec.ravel()))
-        cov = self._pose_covariance(xyz_odom[inliers], xy_px[inliers], se3(R, tvec.ravel()), tilt_known=leveled)
+        cov = self._pose_covariance(xyz_odom[inliers], xy_px[inliers], se3(R, tvec.ravel()), tilt_known=leveled,
+                                    tilt_sigma_rad=sensors.down_tilt_sigma_rad)
         return odom_from_cam, inliers, cov
 
     def _pose_covariance(self, xyz_odom: np.ndarray, xy_px: np.ndarray, cam_from_odom: np.ndarray,
-                         tilt_known: bool) -> PoseCovariance | None:
+                         tilt_known: bool, tilt_sigma_rad: float = 0.0) -> PoseCovariance | None:
         """The covariance of pose ``cam_from_odom`` (4, 4) fitted to (K, 3) points seen at (K, 2) undistorted
-        pixels, from the reprojection residuals and Jacobian (nav_under_test/vo_covariance.py)."""
+        pixels, from the reprojection residuals and Jacobian (nav_under_test/vo_covariance.py); with
+        tilt_known, tilt_sigma_rad is the gravity's tilt error relative to the map's origin, rad."""
         rvec = cv2.Rodrigues(cam_from_odom[:3, :3])[0]
         tvec = cam_from_odom[:3, 3].reshape(3, 1)
         proj, jac = cv2.projectPoints(np.asarray(xyz_odom, np.float64), rvec, tvec, self._K, None)
         resid = proj.reshape(-1, 2) - xy_px
-        return pnp_covariance(jac[:, :6], resid, rvec, tvec, self._down_odom, tilt_known, self._noise_px)
+        return pnp_covariance(jac[:, :6], resid, rvec, tvec, self._down_odom, tilt_known, self._noise_px,
+                              tilt_sigma_rad ** 2)
 
     def _level(self, rvec: np.ndarray, tvec: np.ndarray, xyz_odom: np.ndarray, xy_px: np.ndarray,
                down_cam: np.ndarray):

@@ -9,10 +9,17 @@ gravity (``down_odom``, the odometry frame's down).
 1. **The frame against its map** (:func:`pnp_covariance`): Gauss-Newton's covariance of the pose,
    ``(JᵀJ)⁻¹ σ²``, J the (2K, 6) Jacobian of the K inliers' pixels over (rvec, tvec) (OpenCV's
    ``projectPoints``), σ² the residuals' variance with 6 degrees of freedom removed, at least the
-   quantisation of a keypoint's pixel (1/12 px²). With the gravity prior the tilt is the autopilot's, so
-   yaw and position are the Gaussian's conditional given the tilt (the tilt dropped from the information
-   matrix); the tilt's own variance is what vision alone gives it (the autopilot's accuracy is not known
-   here, and it is larger).
+   quantisation of a keypoint's pixel (1/12 px²). With the gravity prior the tilt is the gravity
+   estimate's, so yaw and position are the Gaussian's conditional given the tilt (the tilt dropped from
+   the information matrix), and the tilt's own error then moves them along the conditional's
+   regression on it, ``A = Λ_bb⁻¹ Λ_ba`` (b: yaw and position, a: the two tilt axes): over near-flat
+   ground a tilt δ and a sideways shift of the height times δ give nearly the same image, so a gravity
+   estimate off by δ puts the position off by about H·δ (0.4° at 120 m: 0.8 m). That term,
+   ``A T Aᵀ`` with T the gravity estimate's tilt variance, belongs to the frame alone: the points a
+   keyframe triangulates from a pose off in that direction come out nearly where they are (the
+   ambiguity is the image's), so the map does not inherit it and it is not part of the keyframes'
+   random walk (``tilt_position_m2``, apart from ``position_m2``). The tilt sent is the gravity
+   estimate's, with its variance.
 2. **The drift** (:class:`Drift`), the error of a front end that tracks each frame against a map built
    from earlier keyframes and never closes a loop:
 
@@ -49,12 +56,16 @@ _EPS = 1e-6
 
 @dataclass(frozen=True)
 class PoseCovariance:
-    """position_m2: (3, 3) of the camera centre; rotation_rad2: (3, 3) of the left rotation perturbation;
-    yaw_var_rad2: the rotation's variance about gravity. All in the odometry frame."""
+    """position_m2: (3, 3) of the camera centre against the map; rotation_rad2: (3, 3) of the left rotation
+    perturbation; yaw_var_rad2: the rotation's variance about gravity; tilt_position_m2 (3, 3) and
+    tilt_yaw_var_rad2: what the gravity estimate's tilt error adds to this frame's position and yaw
+    (module docstring, 1; not inherited by later keyframes). All in the odometry frame."""
 
     position_m2: np.ndarray
     rotation_rad2: np.ndarray
     yaw_var_rad2: float
+    tilt_position_m2: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    tilt_yaw_var_rad2: float = 0.0
 
 
 def _output_jacobian(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
@@ -83,14 +94,16 @@ def _gravity_basis(down: np.ndarray) -> np.ndarray:
 
 
 def pnp_covariance(jac_px: np.ndarray, residual_px: np.ndarray, rvec: np.ndarray, tvec: np.ndarray,
-                   down_odom: np.ndarray | None, tilt_known: bool, pixel_scale: float = 1.0) -> PoseCovariance | None:
+                   down_odom: np.ndarray | None, tilt_known: bool, pixel_scale: float = 1.0,
+                   tilt_var_rad2: float = 0.0) -> PoseCovariance | None:
     """The covariance of a PnP pose (module docstring, 1).
 
     jac_px: (2K, 6) d(pixels)/d(rvec, tvec) of cam_from_odom at the solution; residual_px: (K, 2) the
     inliers' reprojection residuals; rvec, tvec: (3,) the solution; down_odom: (3,) gravity in the
     odometry frame (None: yaw is taken about the frame's z); tilt_known: the gravity prior set the tilt;
-    pixel_scale: image width / the reference width, for the quantisation floor. None when the pose is
-    not determined (fewer than 4 inliers, singular information).
+    pixel_scale: image width / the reference width, for the quantisation floor; tilt_var_rad2: with
+    tilt_known, the variance per tilt axis of the gravity the tilt was set from, rad². None when the
+    pose is not determined (fewer than 4 inliers, singular information).
     """
     residual_px = np.asarray(residual_px, float).reshape(-1, 2)
     k = len(residual_px)
@@ -109,16 +122,22 @@ def pnp_covariance(jac_px: np.ndarray, residual_px: np.ndarray, rvec: np.ndarray
         given_tilt = np.linalg.inv(info_new[2:, 2:]) if tilt_known else marginal[2:, 2:]
     except np.linalg.LinAlgError:
         return None
-    rot_new = np.zeros((3, 3))
-    rot_new[:2, :2] = marginal[:2, :2]
-    rot_new[2, 2] = given_tilt[0, 0]
-    if not tilt_known:
+    tilt_term = np.zeros((4, 4))  # of (yaw, c)
+    if tilt_known:
+        gain = given_tilt @ info_new[2:, :2]  # (4, 2) d(yaw, c) / d(tilt), the conditional's regression
+        tilt_term = tilt_var_rad2 * gain @ gain.T
+        rot_new = np.zeros((3, 3))
+        rot_new[:2, :2] = np.eye(2) * tilt_var_rad2 if tilt_var_rad2 > 0 else marginal[:2, :2]
+        rot_new[2, 2] = given_tilt[0, 0]
+    else:
         rot_new = marginal[:3, :3]
     rotation = basis @ rot_new @ basis.T
     position = given_tilt[1:, 1:]
-    if not (np.isfinite(position).all() and np.isfinite(rotation).all()):
+    tilt_position = tilt_term[1:, 1:]
+    if not (np.isfinite(position).all() and np.isfinite(rotation).all() and np.isfinite(tilt_term).all()):
         return None
-    return PoseCovariance(0.5 * (position + position.T), 0.5 * (rotation + rotation.T), float(given_tilt[0, 0]))
+    return PoseCovariance(0.5 * (position + position.T), 0.5 * (rotation + rotation.T), float(given_tilt[0, 0]),
+                          0.5 * (tilt_position + tilt_position.T), float(tilt_term[0, 0]))
 
 
 @dataclass
@@ -183,11 +202,12 @@ class Drift:
         tilt_axes = _gravity_basis(g)[:, :2].T
         tilt = sum(np.outer(np.cross(e, c), np.cross(e, c)) for e in tilt_axes)
         turns = np.outer(self.turn_position_m, self.turn_position_m)
-        return (frame.position_m2 + self.position_m2 + self.scale_var * np.outer(c, c) + yaw_turn
-                + self.tilt_var_rad2 * tilt + turns)
+        return (frame.position_m2 + frame.tilt_position_m2 + self.position_m2 + self.scale_var * np.outer(c, c)
+                + yaw_turn + self.tilt_var_rad2 * tilt + turns)
 
     def rotation_cov(self, frame: PoseCovariance) -> np.ndarray:
         """(3, 3) rad²: the frame's rotation covariance plus the accumulated yaw variance about gravity
-        (keyframes and turns)."""
+        (keyframes and turns) and the frame's yaw from the gravity estimate's tilt."""
         g = self._g()
-        return frame.rotation_rad2 + (self.yaw_var_rad2 + self.turn_yaw_sigma_rad ** 2) * np.outer(g, g)
+        yaw_var = self.yaw_var_rad2 + self.turn_yaw_sigma_rad ** 2 + frame.tilt_yaw_var_rad2
+        return frame.rotation_rad2 + yaw_var * np.outer(g, g)

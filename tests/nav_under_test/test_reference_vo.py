@@ -276,3 +276,48 @@ def test_on_rendered_forest_the_first_tracked_frame_follows_the_initialised_one_
     step_true = np.linalg.norm(s1.world_from_cam[:3, 3] - s0.world_from_cam[:3, 3])
     assert step_est == pytest.approx(step_true, rel=0.15)
     assert all("scale" in e.info for e, _ in posed) and len({e.info["scale"] for e, _ in posed}) > 1
+
+
+def _run_with_imu(frames: list[tuple[int, np.ndarray]], ahrs_roll_error_deg: float) -> list[Estimate]:
+    """As _run, with an IMU at 100 Hz (no noise: gyro zero, the accelerometer reading minus gravity of
+    the level flight) and an autopilot whose roll is off by ahrs_roll_error_deg (its tilt error at the
+    start, before the VO levels on the accelerometer)."""
+    from scipy.spatial.transform import Rotation
+
+    vo = ReferenceVO()
+    vo.reset(CALIBRATION)
+    ahrs = Rotation.from_euler("x", ahrs_roll_error_deg, degrees=True).as_matrix()
+    try:
+        out = []
+        for i, image in frames:
+            t = np.arange(i * 10 - 9, i * 10 + 1) / (10 * FPS)  # the samples since the previous frame
+            imu = np.column_stack([t, np.zeros((len(t), 3)), np.tile([0.0, 0.0, -9.80665], (len(t), 1))])
+            out.append(vo.process(_frame(i, image), Sensors(baro_alt_m=HEIGHT_M, attitude_ned_from_body=ahrs, imu=imu)))
+        return out
+    finally:
+        vo.close()
+
+
+def test_the_first_levelling_corrects_the_maps_gravity_instead_of_stepping_the_camera_sideways(images, monkeypatch):
+    """The VO starts from the autopilot's tilt (here 0.5 deg of roll error) and replaces it by its own
+    levelling on the accelerometer after a second of steady flight. That says where gravity is, not that
+    the camera moved against its map: the map's gravity takes the correction, and the track has no step.
+    Left to the next PnP instead (the VO before the change, _regravitate disabled), the camera is tilted
+    against the map by 0.5 deg and the position steps sideways by about the height times it
+    (100 m x 0.0087 = 0.87 m) at the levelling frame."""
+    frames = list(enumerate(images[:25]))
+
+    def steps_m(estimates: list[Estimate]) -> np.ndarray:
+        """(N-1,) how far each tracked frame's relative motion is from the true one, m."""
+        ok = [k for k, e in enumerate(estimates) if e.state is TrackingState.OK]
+        ref = ok[0]
+        est = np.array([se3_inverse(estimates[ref].odom_from_cam) @ estimates[k].odom_from_cam for k in ok])
+        true = np.array([_true_ref_from_cam(ref, k) for k in ok])
+        err = est[:, :3, 3] - true[:, :3, 3]
+        return np.linalg.norm(np.diff(err, axis=0), axis=1)
+
+    corrected = steps_m(_run_with_imu(frames, 0.5))
+    monkeypatch.setattr(ReferenceVO, "_regravitate", lambda self: None)
+    stepped = steps_m(_run_with_imu(frames, 0.5))
+    assert stepped.max() > 0.5, stepped.round(3)       # the step the correction removes is there without it
+    assert corrected.max() < 0.25, corrected.round(3)

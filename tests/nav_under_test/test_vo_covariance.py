@@ -60,6 +60,39 @@ def test_a_known_tilt_narrows_yaw_and_position_and_keeps_the_tilt_variance():
     assert given.rotation_rad2[:2, :2] == pytest.approx(free.rotation_rad2[:2, :2])
 
 
+def test_a_tilt_error_of_the_gravity_moves_the_position_as_the_covariance_says():
+    """The gravity prior fixes the tilt at the gravity estimate's; an error of that estimate moves the
+    position re-fitted to the map by about the height times the error (a nadir view of near-flat
+    ground: a tilt and a sideways shift look alike). Monte Carlo: tilt errors of 0.3 deg sigma, the
+    translation re-fitted with the rotation held (as the VO's levelling does), exact pixels; the
+    spread of the centres against ``tilt_position_m2``."""
+    from scipy.optimize import least_squares
+
+    rng = np.random.default_rng(5)
+    xyz, rvec, tvec, uv, jac = _scene(rng)
+    sigma_rad = np.radians(0.3)
+    given = pnp_covariance(jac, np.zeros_like(uv), rvec, tvec, DOWN, tilt_known=True, tilt_var_rad2=sigma_rad ** 2)
+    untold = pnp_covariance(jac, np.zeros_like(uv), rvec, tvec, DOWN, tilt_known=True)
+    assert np.all(untold.tilt_position_m2 == 0.0)
+    rot = cv2.Rodrigues(rvec)[0]
+    centres = []
+    for _ in range(300):
+        tilt = np.array([*rng.normal(0.0, sigma_rad, 2), 0.0])  # about the odometry frame's horizontal axes
+        rot_wrong = rot @ Rotation.from_rotvec(tilt).as_matrix().T  # odom_from_cam = exp([tilt]x) R^T
+        rv = cv2.Rodrigues(rot_wrong)[0]
+        fit = least_squares(lambda t: (cv2.projectPoints(xyz, rv, t, K, None)[0].reshape(-1, 2) - uv).ravel(), tvec)
+        centres.append(-rot_wrong.T @ fit.x)
+    spread = np.cov(np.array(centres).T)
+    horizontal = np.diag(given.tilt_position_m2)[:2]
+    assert horizontal / np.diag(spread)[:2] == pytest.approx([1.0, 1.0], rel=0.3)
+    assert np.sqrt(horizontal) == pytest.approx([120.0 * sigma_rad] * 2, rel=0.25)  # ~ the height times the tilt
+    assert given.rotation_rad2[:2, :2] == pytest.approx(np.eye(2) * sigma_rad ** 2)  # the tilt sent is the gravity's
+    # the frame's own term: a keyframe does not hand it on
+    drift = Drift(0.0, DOWN)
+    drift.add_keyframe(np.zeros(3), given)
+    assert np.allclose(drift.position_m2, given.position_m2)
+
+
 def test_the_residuals_set_the_scale_with_the_quantisation_as_floor():
     rng = np.random.default_rng(2)
     xyz, rvec, tvec, uv, jac = _scene(rng)
