@@ -127,7 +127,9 @@ def run(args: argparse.Namespace) -> int:
                      f"{rt['frames_processed']} processed, {rt['frames_dropped_by_navigator']} dropped by the navigator, "
                      f"{rt['frames_skipped_by_harness']} skipped by the harness, {rt['render_stalls']} render stalls; "
                      f"latency mean {lat['mean'] if lat['mean'] is not None else float('nan'):.1f} ms, "
-                     f"p95 {lat['p95'] if lat['p95'] is not None else float('nan'):.1f} ms")
+                     f"p95 {lat['p95'] if lat['p95'] is not None else float('nan'):.1f} ms; "
+                     f"frames over {rt.get('frame_path') or '?'}"
+                     + (f" ({rt['frame_path_note']})" if rt.get("frame_path_note") else ""))
     if r["run"].get("navigator_failure"):
         f = r["run"]["navigator_failure"]
         lines.append(f"  navigator {f['kind']}: {f['message']}")

@@ -12,6 +12,16 @@ bridge straight to the sink over UDP, as it would from a companion computer.
 - Remote (``navigator.listen: "HOST:PORT"``, or ``harness run --listen``): the host waits for an
   external frame client (a Jetson) to connect. Only an address given explicitly is listened on.
 
+Frame path (``frame_path``): "shm" when the client offers shared memory (CAP_SHM), asks for raw
+frames and connects from loopback (the local child, a client_command, a client started by hand on
+this machine): the host creates a ring of frame slots in /dev/shm (nav_under_test/transport/shm.py),
+copies each frame's pixels into a slot the client has answered, and the FRAME carries only the
+slot and a sequence number. Otherwise "tcp" (raw pixels in the FRAME) or "tcp+jpeg". When shared
+memory cannot be had (no /dev/shm, too little room) or the client cannot map it, the run goes on
+over TCP, the reason in navigator.log and ``frame_path_note``. The ring is unlinked when the host
+closes or fails (a client's crash included); if the harness itself dies, Python's resource tracker
+unlinks it.
+
 Lockstep: ``step(frame, sensors) -> StepResult`` sends a frame and waits up to
 ``navigator.timeout_s`` for its RESULT, like the other hosts. Real time (harness/hosting/realtime.py):
 ``prepare(frame, sensors) -> bytes`` encodes a frame ahead of time, ``submit(index, data)`` sends it
@@ -36,12 +46,15 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
+import numpy as np
+
 from harness.hosting.base import NavigatorFailure, StepResult, _log_tail
 from harness.hosting.section import NavigatorSection
 from nav_under_test import registry
 from nav_under_test import transport as ft
 from nav_under_test.contract.bridge_config import BridgeConfig, parse_udp_endpoint
 from nav_under_test.contract.navigator import CameraCalibration, Frame, Sensors
+from nav_under_test.transport.shm import FrameRing
 
 #: where a local frame client is listened for
 LOCAL_LISTEN = "127.0.0.1:0"
@@ -52,6 +65,19 @@ class Reply(NamedTuple):
 
     result: ft.Result
     round_trip_ms: float
+
+
+class _ShmFrame:
+    """A frame prepared for the shared-memory path: its pixels are copied into a slot when sent.
+    ``len()`` is the bytes it holds beyond the frame's own image (none)."""
+
+    __slots__ = ("frame", "sensors")
+
+    def __init__(self, frame: Frame, sensors: Sensors) -> None:
+        self.frame, self.sensors = frame, sensors
+
+    def __len__(self) -> int:
+        return 0
 
 
 class NetworkHost:
@@ -68,6 +94,8 @@ class NetworkHost:
     #: seconds close() waits for the client's BYE and a local child's exit
     CLOSE_TIMEOUT_S = 5.0
     _READ_SLICE_S = 0.2
+    #: slots in the shared-memory ring (nav_under_test.transport.shm.DEFAULT_SLOTS)
+    SHM_SLOTS = 4
 
     def __init__(self, section: NavigatorSection, bridge_config: BridgeConfig, target: str, log_path: Path):
         self.section = section
@@ -98,6 +126,10 @@ class NetworkHost:
         self._failure: NavigatorFailure | None = None
         self.frames_sent = 0
         self.bytes_sent = 0
+        self._ring: FrameRing | None = None
+        self._shm_bytes = 0  # of rings already closed
+        self.frame_path: str | None = None  # "shm" | "tcp" | "tcp+jpeg", once the handshake is done
+        self.frame_path_note: str | None = None  # why not shared memory, when the client offered it
 
     # ---- log -----------------------------------------------------------------------------------
     def _note(self, text: str) -> None:
@@ -223,15 +255,53 @@ class NetworkHost:
         config = {"navigator": {"kind": self.section.kind, "params": self.section.model_dump(mode="json")["params"]},
                   "bridge": self.bridge_config.model_dump(mode="json"),
                   "run": {"timeout_s": self.section.timeout_s, "harness": "vo-harness"}}
-        self._send(ft.Session(calibration, self.mavlink_target, config, ft.PROTOCOL_VERSION, self.image_encoding),
+        session_encoding = self.image_encoding
+        if self._offer_shm(hello, calibration):
+            config["shm"] = self._ring.describe()
+            session_encoding = ft.ImageEncoding.SHM
+        self._send(ft.Session(calibration, self.mavlink_target, config, ft.PROTOCOL_VERSION, session_encoding),
                    "sending SESSION")
         ready = self._read(self.START_TIMEOUT_S, "building its navigator (SESSION sent, READY expected)")
         if isinstance(ready, ft.ErrorMessage):
             raise self._fail("crash", f"failed to start: {ready.text}")
         if not isinstance(ready, ft.Ready):
             raise self._protocol_failure(f"sent {type(ready).__name__} instead of READY")
+        if self._ring is not None and not ready.capabilities & ft.CAP_SHM:
+            self._close_ring()
+            self.frame_path_note = "the client could not map the shared memory (see its log)"
+            self._note(f"{self.frame_path_note}: frames over TCP")
+        self.frame_path = ("shm" if self._ring is not None else
+                           "tcp+jpeg" if self.image_encoding == ft.ImageEncoding.JPEG else "tcp")
+        how = (f"frames through shared memory {self._ring.name} ({self._ring.slots} slots of "
+               f"{self._ring.capacity} bytes)" if self._ring is not None else f"{self.image_encoding.name} frames over TCP")
         self._note(f"client {hello.client_name!r} ready with navigator {ready.navigator_name!r}; "
-                   f"{self.image_encoding.name} frames; MAVLink -> {self.mavlink_target}")
+                   f"{how} (frame path {self.frame_path}); MAVLink -> {self.mavlink_target}")
+
+    def _offer_shm(self, hello: ft.Hello, calibration: CameraCalibration) -> bool:
+        """Create the shared-memory ring when the client offers it, wants raw frames and is on this
+        machine; False (the reason in the log and ``frame_path_note``) when it is not to be had."""
+        if not hello.capabilities & ft.CAP_SHM or hello.image_encoding != ft.ImageEncoding.RAW:
+            return False
+        if not _is_loopback(self._conn.getpeername()[0]):
+            self.frame_path_note = "the client is on another machine"
+            return False
+        frame_bytes = int(calibration.width_px) * int(calibration.height_px) * 3
+        try:
+            self._ring = FrameRing.create(frame_bytes, self.SHM_SLOTS)
+        except (OSError, ValueError) as exc:
+            self.frame_path_note = f"shared memory unavailable: {exc}"
+            self._note(f"{self.frame_path_note}; frames over TCP")
+            print(f"harness: {self.frame_path_note}; frames go to the navigator over TCP", file=sys.stderr, flush=True)
+            return False
+        self._note(f"created shared memory {self._ring.name}: {self._ring.slots} slots of {frame_bytes} bytes")
+        return True
+
+    def _close_ring(self) -> None:
+        ring, self._ring = self._ring, None
+        if ring is not None:
+            self._shm_bytes += ring.bytes_written
+            ring.close()
+            self._note(f"unlinked shared memory {ring.name}")
 
     def _target_for_peer(self) -> str:
         """The MAVLink target to tell the client: ours, with 127.0.0.1 replaced by this host's address on
@@ -328,6 +398,9 @@ class NetworkHost:
                     self._events.put((exc, time.monotonic()))
                 return
             if isinstance(msg, ft.Result):
+                ring = self._ring
+                if ring is not None:  # answered: its slot may be written again
+                    ring.release(msg.frame_index)
                 self._events.put((msg, time.monotonic()))
                 continue
             if not isinstance(msg, (ft.ErrorMessage, ft.Bye)):
@@ -354,18 +427,52 @@ class NetworkHost:
             self._messages_sent = max(self._messages_sent, event.messages_sent)
             out.append(Reply(event, (arrival - sent_at) * 1e3 if sent_at is not None else float("nan")))
 
-    def prepare(self, frame: Frame, sensors: Sensors) -> bytes:
-        """The encoded FRAME message (raw or JPEG, as the client asked)."""
+    def prepare(self, frame: Frame, sensors: Sensors):
+        """The encoded FRAME message (raw or JPEG, as the client asked); on the shared-memory path the
+        frame itself, its pixels copied into a slot when it is sent."""
+        ring = self._ring
+        if ring is not None and ring.fits(np.asarray(frame.image)):
+            return _ShmFrame(frame, sensors)
         return ft.encode(ft.FrameMessage(frame, sensors, self.image_encoding, self.jpeg_quality))
 
-    def submit(self, index: int, data: bytes) -> None:
-        """Send a prepared frame now without waiting for its result (thread-safe against poll())."""
+    def submit(self, index: int, data) -> None:
+        """Send a prepared frame now without waiting for its result (thread-safe against poll()). On
+        the shared-memory path this first waits for a free slot (one the client has answered), at
+        most ``navigator.timeout_s``."""
         if self._failure is not None:
             raise self._failure
+        if isinstance(data, _ShmFrame):
+            data = self._into_ring(int(index), data)
         with self._lock:
             self._outstanding[int(index)] = time.monotonic()
         self._send(data, f"receiving frame {index}")
         self.frames_sent += 1
+
+    def _into_ring(self, index: int, prepared: _ShmFrame) -> bytes:
+        """Copy the frame's pixels into a free slot of the ring; the FRAME message naming it."""
+        ring = self._ring
+        if ring is None:  # the host failed and closed its ring
+            raise self._failure or NavigatorFailure("crash", f"{self._who}: the frame transport is closed",
+                                                    self.log_path)
+        deadline = time.monotonic() + self.section.timeout_s
+        while (slot := ring.acquire(index, 0.05)) is None:
+            if self._failure is not None:
+                raise self._failure
+            if time.monotonic() >= deadline:
+                raise self._fail("hang", f"did not answer frames {ring.held()} within {self.section.timeout_s:g} s: "
+                                         "no shared-memory slot came free")
+        try:
+            seq = ring.write(slot, prepared.frame.image)
+        except ValueError:  # closed by a failure on another thread meanwhile
+            raise self._failure or NavigatorFailure("crash", f"{self._who}: the frame transport is closed",
+                                                    self.log_path) from None
+        return ft.encode(ft.FrameMessage(prepared.frame, prepared.sensors, ft.ImageEncoding.SHM,
+                                         shm=ft.ShmRef(slot, seq)))
+
+    @property
+    def shm_bytes(self) -> int:
+        """Pixel bytes delivered through shared memory so far (0 on the TCP path; kept after close)."""
+        return self._shm_bytes + (self._ring.bytes_written if self._ring is not None else 0)
 
     def poll(self, timeout_s: float = 0.0) -> list[Reply]:
         """RESULTs received so far (waiting up to ``timeout_s`` for the first). NavigatorFailure on a
@@ -441,9 +548,18 @@ class NetworkHost:
                 else:
                     proc.kill()
                 proc.wait(5.0)
+        if self._ring is not None:  # after the child: it no longer reads it (unlinked even if it still did)
+            self._close_ring()
         if self._log_file is not None:
             self._log_file.close()
             self._log_file = None
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 class _Unexpected(NamedTuple):

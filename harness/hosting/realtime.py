@@ -22,7 +22,8 @@ it is (a "render stall", counted with its duration), so timestamps and latencies
 navigator then sees gaps at those points, never frames late against the clock. A run with no stall
 delivered every frame at exactly the camera's rate.
 
-Sending never waits for the navigator, only for TCP: when a send blocks (a link slower than the
+Sending never waits for the navigator, only for TCP (and, on the shared-memory path, for a slot
+of the ring the client has answered): when a send blocks (a link slower than the
 frames, a client that does not read), later frames are sent late in a burst, and once the pacer is
 more than ``SKIP_BEHIND_S`` behind the camera clock it skips to the newest due frame; skipped frames
 are counted apart from the navigator's drops.
@@ -313,8 +314,12 @@ class RealtimeDelivery:
             "round_trip_ms": _ms_stats(s.round_trip_ms), "navigator_ms": _ms_stats(s.navigator_ms),
         }
         sent_bytes = getattr(self._host, "bytes_sent", None)
+        out["frame_path"] = getattr(self._host, "frame_path", None)  # "shm" | "tcp" | "tcp+jpeg"
+        out["frame_path_note"] = getattr(self._host, "frame_path_note", None)
         out["transport_mb"] = sent_bytes / 2**20 if sent_bytes is not None else None
         out["transport_mbit_s"] = sent_bytes * 8e-6 / span_s if sent_bytes is not None and span_s > 0 else None
+        shm_bytes = getattr(self._host, "shm_bytes", None)
+        out["shm_mb"] = shm_bytes / 2**20 if shm_bytes is not None else None
         out["latency_ms"] = self.latency_ms()
         latency = (sink_report or {}).get("latency") or {}
         out["sink_latency_check"] = {"measurable": latency.get("measurable"),

@@ -173,7 +173,8 @@ def report_markdown(r: dict) -> str:
         lines.append(f"| real time at {format_number(rt['fps_camera'], 0)} fps | {rt['frames_delivered']} frames delivered, "
                      f"{rt['frames_dropped_by_navigator']} dropped by the navigator, {rt['frames_skipped_by_harness']} "
                      f"skipped by the harness, **{rt['render_stalls']} render stalls "
-                     f"({format_number(rt['render_stall_s'], 2, ' s')})** |")
+                     f"({format_number(rt['render_stall_s'], 2, ' s')})**; frames to the navigator over "
+                     f"{rt.get('frame_path') or '–'} |")
     ahrs = (r.get("ahrs") or {}).get("error") or {}
     if ahrs:
         lines.append(f"| AHRS error ({r['ahrs']['filter']}), RMSE / max roll, pitch, yaw | "

@@ -316,6 +316,7 @@ def _fly(scenario, scenario_path, plan, navigator, folder, stop, max_frames, pro
         "renderer": source.renderer.stats(),
         "frames_from": source.origin(),
         "realtime": steps.summary(sink_report) if realtime and steps is not None else None,
+        "frame_path": getattr(host, "frame_path", None),  # a frame client's: "shm" | "tcp" | "tcp+jpeg"
         "navigator_events": navigator_events[:MAX_NAVIGATOR_EVENTS],
         "navigator_events_total": len(navigator_events),
     }

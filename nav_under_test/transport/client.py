@@ -13,6 +13,10 @@ the calibration, make the MAVLink bridge (nav_under_test.mavlink.bridge.make_bri
 
 - a receiver thread reads FRAMEs and keeps only the newest one the navigator has not taken yet; a
   frame replaced before the navigator took it is answered at once with a DROPPED RESULT;
+- on the harness's machine (the harness's own child, a client_command) the pixels come through the
+  harness's shared-memory ring when it grants what HELLO offers (CAP_SHM, nav_under_test/transport/
+  shm.py): the FRAME names a slot, and the navigator gets a private copy of it, so the slot is free
+  again once the frame is answered (``--no-shm`` offers nothing: pixels over TCP);
 - the main thread hands the newest frame to ``Navigator.process``, sends the estimate through the
   bridge (MAVLink over UDP, never over this connection) and answers with a PROCESSED RESULT (tracking
   state, pose, tracked keypoints, whether MAVLink went out).
@@ -27,6 +31,7 @@ Exit codes: 0 the harness ended the session; 1 the navigator failed (ERROR NAVIG
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import socket
 import sys
@@ -35,6 +40,7 @@ import time
 
 from nav_under_test import transport as ft
 from nav_under_test.contract.navigator import Navigator
+from nav_under_test.transport.shm import RingReader, client_can_attach
 
 EXIT_OK, EXIT_NAVIGATOR, EXIT_USAGE, EXIT_CONNECTION = 0, 1, 2, 3
 
@@ -45,20 +51,27 @@ class FrameClient:
     navigator: a Navigator instance to use, or None to build ``navigator_kind`` with ``params`` (or,
     when that is None too, the navigator the harness's SESSION names). mavlink_target:
     "udpout:HOST:PORT" overriding the harness's target, "" for no MAVLink at all, None for the
-    harness's. image_encoding / jpeg_quality: what HELLO asks for. ``run()`` returns an exit code;
+    harness's. image_encoding / jpeg_quality: what HELLO asks for. shared_memory: offer CAP_SHM (only
+    with RAW frames, where /dev/shm exists; the harness grants it to a client on its machine);
+    ``frame_path`` is then "shm" once granted and mapped, else "tcp". ``run()`` returns an exit code;
     ``frames_received``, ``frames_processed``, ``frames_dropped`` count the session's frames.
     """
 
     def __init__(self, address: str, navigator: Navigator | None = None, *, navigator_kind: str | None = None,
                  params: dict | None = None, mavlink_target: str | None = None, name: str = "python frame client",
                  image_encoding: ft.ImageEncoding = ft.ImageEncoding.RAW, jpeg_quality: int = ft.DEFAULT_JPEG_QUALITY,
-                 connect_timeout_s: float = 30.0, session_timeout_s: float = 60.0, log=None) -> None:
+                 connect_timeout_s: float = 30.0, session_timeout_s: float = 60.0, log=None,
+                 shared_memory: bool = True) -> None:
         self.address = address
         self._navigator = navigator
         self._navigator_kind = navigator_kind
         self._params = params
         self._mavlink_target = mavlink_target
-        self._hello = ft.Hello(name, image_encoding=ft.ImageEncoding(image_encoding), jpeg_quality=int(jpeg_quality))
+        encoding = ft.ImageEncoding(image_encoding)
+        offer = ft.CAP_SHM if shared_memory and encoding == ft.ImageEncoding.RAW and client_can_attach() else 0
+        self._hello = ft.Hello(name, image_encoding=encoding, jpeg_quality=int(jpeg_quality), capabilities=offer)
+        self._ring: RingReader | None = None
+        self.frame_path = "tcp+jpeg" if encoding == ft.ImageEncoding.JPEG else "tcp"
         self._connect_timeout_s = connect_timeout_s
         self._session_timeout_s = session_timeout_s
         self._log_file = sys.stderr if log is None else log
@@ -113,10 +126,11 @@ class FrameClient:
                                                                     f"{type(exc).__name__}: {exc}"))
                 return EXIT_NAVIGATOR
             cal = session.calibration
+            taken = self._map_ring(session)
             self._log(f"session v{session.version} with {self.address}: {cal.width_px}x{cal.height_px} at "
-                      f"{cal.fps:g} fps, {session.image_encoding.name} frames, navigator {name}, MAVLink -> "
-                      f"{self._target(session) or 'none'}")
-            self._send(ft.Ready(name))
+                      f"{cal.fps:g} fps, {session.image_encoding.name} frames ({self.frame_path}), navigator "
+                      f"{name}, MAVLink -> {self._target(session) or 'none'}")
+            self._send(ft.Ready(name, taken))
             receiver = threading.Thread(target=self._receive, args=(reader,), name="frame-receiver", daemon=True)
             receiver.start()
             return self._loop(navigator)
@@ -128,13 +142,29 @@ class FrameClient:
         finally:
             self._log(f"frames received {self.frames_received}, processed {self.frames_processed}, "
                       f"dropped {self.frames_dropped}")
-            for part in (navigator, self._bridge):
+            for part in (navigator, self._bridge, self._ring):
                 if part is not None:
                     try:
                         part.close()
                     except Exception:  # noqa: BLE001 - closing must not hide the exit code
                         pass
             self._close_socket()
+
+    def _map_ring(self, session: ft.Session) -> int:
+        """Map the harness's shared-memory ring when SESSION grants it; the capabilities READY takes up
+        (0: frames come over TCP). A ring that cannot be mapped (another /dev/shm: a container) is not
+        an error: the harness then sends the pixels over TCP."""
+        if session.image_encoding != ft.ImageEncoding.SHM:
+            return 0
+        if not self._hello.capabilities & ft.CAP_SHM:
+            raise ft.ProtocolError("SESSION grants SHM frames, which this client did not offer")
+        try:
+            self._ring = RingReader(session.config.get("shm") or {})
+        except OSError as exc:
+            self._log(f"cannot map the harness's shared memory ({exc}); frames over TCP")
+            return 0
+        self.frame_path = "shm"
+        return ft.CAP_SHM
 
     def _target(self, session: ft.Session) -> str:
         return session.mavlink_target if self._mavlink_target is None else self._mavlink_target
@@ -216,6 +246,16 @@ class FrameClient:
                     break
                 msg, self._pending = self._pending, None
             frame, sensors = msg.frame, msg.sensors
+            if msg.image_encoding == ft.ImageEncoding.SHM:
+                try:  # a private copy: the slot is the harness's again once this frame is answered
+                    if self._ring is None:
+                        raise ft.ProtocolError(f"FRAME {frame.index} in shared memory, which READY did not take up")
+                    frame = dataclasses.replace(frame, image=self._ring.read(msg.shm.slot, msg.shm.seq,
+                                                                              frame.image.shape))
+                except ft.ProtocolError as exc:
+                    self._log(f"bad frame from the harness: {exc}")
+                    self._try_send(ft.ErrorMessage(ft.ErrorCode.PROTOCOL, str(exc)))
+                    return EXIT_CONNECTION
             t0 = time.perf_counter()
             try:
                 estimate = navigator.process(frame, sensors)
@@ -252,6 +292,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="where to send MAVLink (default: the target the harness names; 'none': send nothing)")
     p.add_argument("--jpeg", action="store_true", help="ask for JPEG frames (for links slower than raw frames need)")
     p.add_argument("--jpeg-quality", type=int, default=ft.DEFAULT_JPEG_QUALITY, help="JPEG quality 1..100")
+    p.add_argument("--no-shm", action="store_true",
+                   help="do not offer shared memory: raw pixels over TCP even on the harness's machine")
     p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                    help="keep retrying the connection this long (s)")
     p.add_argument("--name", default="python frame client", help="client name for the harness's log")
@@ -308,7 +350,8 @@ def main(argv: list[str] | None = None) -> int:
         return usage(f"--jpeg-quality: expected 1..100, got {args.jpeg_quality}")
     client = FrameClient(args.connect, navigator_kind=args.navigator, params=params, mavlink_target=target,
                          name=args.name, image_encoding=ft.ImageEncoding.JPEG if args.jpeg else ft.ImageEncoding.RAW,
-                         jpeg_quality=args.jpeg_quality, connect_timeout_s=args.connect_timeout)
+                         jpeg_quality=args.jpeg_quality, connect_timeout_s=args.connect_timeout,
+                         shared_memory=not args.no_shm)
     return client.run()
 
 

@@ -37,6 +37,7 @@ from nav_under_test.transport.messages import (
     Result,
     ResultStatus,
     Session,
+    ShmRef,
     _plain_json,
 )
 
@@ -126,6 +127,9 @@ class _Reader:
             raise ProtocolError(f"{self._name}: {what} {value} is not one of "
                                 f"{', '.join(f'{m.value} ({m.name})' for m in enum_type)}") from None
 
+    def remaining(self) -> int:
+        return len(self._data) - self._pos
+
     def end(self) -> None:
         if self._pos != len(self._data):
             raise ProtocolError(f"{self._name}: {len(self._data) - self._pos} unexpected bytes after the last field "
@@ -161,13 +165,22 @@ def _read_calibration(r: _Reader) -> CameraCalibration:
                              line_time_s=float(line_time))
 
 
-def _encode_image(w: _Writer, image: np.ndarray, encoding: ImageEncoding, jpeg_quality: int) -> None:
+#: an SHM image's data: u32 slot, u64 sequence number
+_SHM_REF = struct.Struct("<IQ")
+
+
+def _encode_image(w: _Writer, image: np.ndarray, encoding: ImageEncoding, jpeg_quality: int,
+                  shm: ShmRef | None = None) -> None:
     image = np.asarray(image)
     if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3)):
         raise ValueError(f"frame.image must be (H, W) or (H, W, 3) uint8, got {image.shape} {image.dtype}")
     height, width = image.shape[:2]
     channels = 1 if image.ndim == 2 else image.shape[2]
-    if encoding == ImageEncoding.JPEG:
+    if encoding == ImageEncoding.SHM:
+        if shm is None:
+            raise ValueError("an SHM frame needs its shm slot and sequence number")
+        data = _SHM_REF.pack(int(shm.slot), int(shm.seq))
+    elif encoding == ImageEncoding.JPEG:
         import cv2
 
         bgr = image if channels == 1 else cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR)
@@ -181,7 +194,7 @@ def _encode_image(w: _Writer, image: np.ndarray, encoding: ImageEncoding, jpeg_q
     w.raw(data)
 
 
-def _decode_image(r: _Reader) -> tuple[np.ndarray, ImageEncoding]:
+def _decode_image(r: _Reader) -> tuple[np.ndarray, ImageEncoding, ShmRef | None]:
     enc_code, channels, dtype_code, _, height, width, n = r.unpack("BBBBIII", "image header")
     encoding = r.code(ImageEncoding, enc_code, "image encoding")
     if channels not in (1, 3):
@@ -190,13 +203,19 @@ def _decode_image(r: _Reader) -> tuple[np.ndarray, ImageEncoding]:
         raise ProtocolError(f"FRAME: image dtype code {dtype_code}, expected 1 (uint8)")
     data = r.take(n, "image data")
     shape = (height, width) if channels == 1 else (height, width, 3)
+    if encoding == ImageEncoding.SHM:
+        if n != _SHM_REF.size:
+            raise ProtocolError(f"FRAME: an SHM image's data is {_SHM_REF.size} bytes (slot, seq), the message says {n}")
+        slot, seq = _SHM_REF.unpack(data)
+        # the pixels are in the ring: a placeholder of the right shape that allocates nothing
+        return np.broadcast_to(np.zeros((), np.uint8), shape), encoding, ShmRef(int(slot), int(seq))
     if encoding == ImageEncoding.RAW:
         expected = height * width * channels
         if n != expected:
             raise ProtocolError(f"FRAME: raw image of {height}x{width}x{channels} needs {expected} bytes, "
                                 f"the message says {n}")
         image = np.frombuffer(data, dtype=np.uint8).reshape(shape)
-        return (image if image.flags.writeable else image.copy()), encoding
+        return (image if image.flags.writeable else image.copy()), encoding, None
     import cv2
 
     decoded = cv2.imdecode(np.frombuffer(data, dtype=np.uint8),
@@ -207,11 +226,14 @@ def _decode_image(r: _Reader) -> tuple[np.ndarray, ImageEncoding]:
         decoded = cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)
     if decoded.shape != shape:
         raise ProtocolError(f"FRAME: JPEG decodes to {decoded.shape}, the message says {shape}")
-    return decoded, encoding
+    return decoded, encoding, None
 
 
 def _encode_hello(w: _Writer, msg: Hello) -> None:
-    w.pack("HHBBH", msg.min_version, msg.max_version, int(msg.image_encoding), int(msg.jpeg_quality), 0)
+    if msg.image_encoding == ImageEncoding.SHM:
+        raise ValueError("HELLO asks for RAW or JPEG; shared memory is offered with capabilities CAP_SHM")
+    w.pack("HHBBH", msg.min_version, msg.max_version, int(msg.image_encoding), int(msg.jpeg_quality),
+           int(msg.capabilities) & 0xFFFF)
     w.str16(msg.client_name, "HELLO client_name")
 
 
@@ -231,7 +253,7 @@ def _encode_frame(w: _Writer, msg: FrameMessage) -> None:
     w.pack("I", len(imu))
     w.f64s(imu, imu.size, "sensors.imu")
     w.str16(f.key, "frame.key")
-    _encode_image(w, f.image, ImageEncoding(msg.image_encoding), msg.jpeg_quality)
+    _encode_image(w, f.image, ImageEncoding(msg.image_encoding), msg.jpeg_quality, msg.shm)
 
 
 def _encode_result(w: _Writer, msg: Result) -> None:
@@ -251,6 +273,12 @@ def _encode_result(w: _Writer, msg: Result) -> None:
     w.str32(info)
 
 
+def _encode_ready(w: _Writer, msg: Ready) -> None:
+    w.str16(msg.navigator_name, "READY navigator_name")
+    if msg.capabilities:  # optional: absent (a client that took up nothing, any older client) reads as 0
+        w.pack("H", int(msg.capabilities) & 0xFFFF)
+
+
 def _encode_error(w: _Writer, msg: ErrorMessage) -> None:
     w.pack("H", int(msg.code))
     w.str16(msg.text[:4000], "ERROR text")
@@ -259,7 +287,7 @@ def _encode_error(w: _Writer, msg: ErrorMessage) -> None:
 _ENCODERS = {
     Hello: _encode_hello,
     Session: _encode_session,
-    Ready: lambda w, msg: w.str16(msg.navigator_name, "READY navigator_name"),
+    Ready: _encode_ready,
     FrameMessage: _encode_frame,
     Result: _encode_result,
     Bye: lambda w, msg: w.str16(msg.reason, "BYE reason"),
@@ -268,9 +296,18 @@ _ENCODERS = {
 
 
 def _decode_hello(r: _Reader) -> Hello:
-    lo, hi, enc, quality, _ = r.unpack("HHBBH", "HELLO versions/encoding")
+    lo, hi, enc, quality, capabilities = r.unpack("HHBBH", "HELLO versions/encoding")
     encoding = r.code(ImageEncoding, enc, "image encoding")
-    return Hello(r.str16("client_name"), lo, hi, encoding, quality or DEFAULT_JPEG_QUALITY)
+    if encoding == ImageEncoding.SHM:
+        raise ProtocolError("HELLO: image encoding 2 (SHM) cannot be asked for; it is offered with capability "
+                            "bit 0 and granted by SESSION")
+    return Hello(r.str16("client_name"), lo, hi, encoding, quality or DEFAULT_JPEG_QUALITY, capabilities)
+
+
+def _decode_ready(r: _Reader) -> Ready:
+    name = r.str16("navigator_name")
+    capabilities = r.unpack("H", "capabilities")[0] if r.remaining() else 0
+    return Ready(name, capabilities)
 
 
 def _decode_session(r: _Reader) -> Session:
@@ -299,9 +336,10 @@ def _decode_frame(r: _Reader) -> FrameMessage:
     (n_imu,) = r.unpack("I", "imu sample count")
     imu = r.f64s(n_imu * IMU_COLUMNS, "imu samples").reshape(n_imu, IMU_COLUMNS)
     key = r.str16("key")
-    image, encoding = _decode_image(r)
+    image, encoding, shm = _decode_image(r)
     return FrameMessage(Frame(index=int(index), t_s=float(t_s), image=image, key=key),
-                        Sensors(baro_alt_m=float(baro), attitude_ned_from_body=attitude, imu=imu), encoding)
+                        Sensors(baro_alt_m=float(baro), attitude_ned_from_body=attitude, imu=imu), encoding,
+                        shm=shm)
 
 
 def _decode_result(r: _Reader) -> Result:
@@ -327,7 +365,7 @@ def _decode_result(r: _Reader) -> Result:
 _DECODERS = {
     MsgType.HELLO: _decode_hello,
     MsgType.SESSION: _decode_session,
-    MsgType.READY: lambda r: Ready(r.str16("navigator_name")),
+    MsgType.READY: _decode_ready,
     MsgType.FRAME: _decode_frame,
     MsgType.RESULT: _decode_result,
     MsgType.BYE: lambda r: Bye(r.str16("reason")),

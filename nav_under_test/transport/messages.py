@@ -63,10 +63,18 @@ class MsgType(enum.IntEnum):
 
 
 class ImageEncoding(enum.IntEnum):
-    """How a FRAME carries its pixels: RAW row-major uint8, or a JPEG (JFIF) file."""
+    """How a FRAME carries its pixels: RAW row-major uint8, a JPEG (JFIF) file, or SHM: a slot of the
+    harness's shared-memory ring (nav_under_test/transport/shm.py), only when the client offered
+    CAP_SHM and is on the harness's machine. A HELLO asks for RAW or JPEG, never SHM."""
 
     RAW = 0
     JPEG = 1
+    SHM = 2
+
+
+#: HELLO / READY capability bit: the client can read frames from a shared-memory ring on this machine
+#: (HELLO: offered; READY: the ring SESSION described is mapped and SHM frames may come)
+CAP_SHM = 1
 
 
 class ResultStatus(enum.IntEnum):
@@ -121,13 +129,15 @@ class TransportTimeout(TransportError, TimeoutError):
 @dataclass(frozen=True)
 class Hello:
     """Client -> harness, first message. client_name: free text for the log. min_version, max_version:
-    protocol versions the client speaks. image_encoding, jpeg_quality (1..100): how it wants frames."""
+    protocol versions the client speaks. image_encoding, jpeg_quality (1..100): how it wants frames.
+    capabilities: CAP_* bits it offers (CAP_SHM: frames through shared memory when it is local)."""
 
     client_name: str
     min_version: int = PROTOCOL_VERSION
     max_version: int = PROTOCOL_VERSION
     image_encoding: ImageEncoding = ImageEncoding.RAW
     jpeg_quality: int = DEFAULT_JPEG_QUALITY
+    capabilities: int = 0
 
 
 @dataclass(frozen=True)
@@ -135,7 +145,9 @@ class Session:
     """Harness -> client, answer to HELLO. version: the protocol version of the rest of the session;
     image_encoding: the encoding FRAMEs will use; calibration: the camera of the frames;
     mavlink_target: where the client's bridge sends MAVLink ("udpout:HOST:PORT"); config: the run's
-    configuration as JSON (``navigator`` {kind, params}, ``bridge`` (BridgeConfig fields), ``run``)."""
+    configuration as JSON (``navigator`` {kind, params}, ``bridge`` (BridgeConfig fields), ``run``;
+    with image_encoding SHM also ``shm``, the ring: name, slots, slot_stride, slot_capacity,
+    data_offset, token)."""
 
     calibration: CameraCalibration
     mavlink_target: str
@@ -146,20 +158,33 @@ class Session:
 
 @dataclass(frozen=True)
 class Ready:
-    """Client -> harness: the navigator is built and reset with the calibration; frames may come."""
+    """Client -> harness: the navigator is built and reset with the calibration; frames may come.
+    capabilities: CAP_* bits of SESSION's offer the client took up (CAP_SHM: it mapped the ring)."""
 
     navigator_name: str
+    capabilities: int = 0
 
 
 @dataclass(frozen=True)
 class FrameMessage:
     """Harness -> client: one frame and what the autopilot offers at its time (see Frame, Sensors).
-    image_encoding, jpeg_quality: how ``encode`` carries the pixels (decode sets the encoding it read)."""
+    image_encoding, jpeg_quality: how ``encode`` carries the pixels (decode sets the encoding it read).
+    shm: with SHM, where the pixels are (decode then gives ``frame.image`` as a zero-strided placeholder
+    of the right shape: read the pixels with RingReader.read(shm.slot, shm.seq, shape))."""
 
     frame: Frame
     sensors: Sensors
     image_encoding: ImageEncoding = ImageEncoding.RAW
     jpeg_quality: int = DEFAULT_JPEG_QUALITY
+    shm: "ShmRef | None" = None
+
+
+@dataclass(frozen=True)
+class ShmRef:
+    """Where an SHM FRAME's pixels are: a slot of the ring and the sequence number written into it."""
+
+    slot: int
+    seq: int
 
 
 @dataclass(frozen=True)

@@ -107,7 +107,10 @@ def test_slowed_navigator_in_its_own_process_drops_frames_and_they_are_counted(r
     assert processed[0] == 0 and processed[-1] == n - 1  # the first frame and the newest at the end
     assert abs(s["fps_delivered"] - FPS) < 3.0 and s["render_stalls"] == 0
     assert s["frames_prerendered"] == n and s["buffer_peak_mb"] < 1.0
-    assert n * 24 * 32 * 3 < s["transport_mb"] * 2**20 < n * (24 * 32 * 3 + 400)  # raw frames + their fields
+    # the local child gets the pixels through shared memory, only the frames' fields over TCP
+    assert s["frame_path"] == "shm" and s["frame_path_note"] is None
+    assert s["shm_mb"] * 2**20 == s["frames_delivered"] * 24 * 32 * 3
+    assert 0 < s["transport_mb"] * 2**20 < n * 400
     lat = s["latency_ms"]  # exposure middle -> MAVLink arrival at the sink, real-time clock
     assert lat["n"] == s["frames_processed"]
     assert lat["mean"] >= sleep_s * 1e3 and lat["p95"] < 2000.0
@@ -145,14 +148,16 @@ def test_renderer_slower_than_real_time_pauses_the_clock(rt_sink, tmp_path):
     thread = _thread_client(host)
     host.start(CAL)
     frame_bytes = 24 * 32 * 3
-    budget = 4 * (2 * frame_bytes + 200)  # about 4 frames ahead (image + encoded frame)
+    assert host.frame_path == "shm"  # a client on loopback: a prepared frame is its image, nothing encoded
+    per_frame = frame_bytes + 200
+    budget = 4 * per_frame  # about 4 frames ahead
     out, steps = _deliver(_slow_render(sim_frames(24), 0.08, after=4), host, sink, clock, buffer_bytes=budget)
     thread.join(5.0)
     s = steps.summary()
     assert len(out) == 24 and s["frames_prerendered"] <= 5
     assert s["render_stalls"] >= 5 and s["render_stall_s"] > 0.3  # 20 frames at 12.5 fps against 30
     assert s["frames_skipped_by_harness"] == 0  # late renders are waited for, never skipped
-    assert s["buffer_peak_mb"] * 2**20 <= budget + 2 * frame_bytes + 200
+    assert s["buffer_peak_mb"] * 2**20 <= budget + per_frame
     assert s["delivery_lag_ms"]["p95"] < 60.0  # each frame sent at its own mission time
     assert 0.0 <= s["latency_ms"]["mean"] < 500.0  # and latency measured from it, not from the stall
     check = render_stall_check(s, "rendered live")  # a stall is a fault of the run: its gate fails
