@@ -197,6 +197,9 @@ class RingReader:
     ``read(slot, seq, shape)`` copies a frame out; ProtocolError when the slot does not hold that
     frame (a torn or reused slot: the harness broke the protocol). OSError when it cannot be mapped."""
 
+    #: where the segment is opened (the harness's /dev/shm, if this process shares it)
+    directory = SHM_DIR
+
     def __init__(self, spec: dict) -> None:
         try:
             name = str(spec["name"])
@@ -211,7 +214,7 @@ class RingReader:
             raise ProtocolError(f"SESSION: config.shm.name {name!r} is not a shared-memory object name")
         if not client_can_attach():
             raise OSError(f"no {SHM_DIR} here: cannot map shared memory")
-        fd = os.open(os.path.join(SHM_DIR, name), os.O_RDONLY)
+        fd = os.open(os.path.join(self.directory, name), os.O_RDONLY)
         try:
             size = os.fstat(fd).st_size
             need = self.data_offset + self.slots * self.stride
@@ -237,12 +240,15 @@ class RingReader:
         if got_seq != seq or (height, width, channels) != want or nbytes != height * width * channels:
             raise ProtocolError(f"FRAME: shared-memory slot {slot} holds frame seq {got_seq} {height}x{width}x{channels}, "
                                 f"the message says seq {seq} {want[0]}x{want[1]}x{want[2]}")
-        image = np.frombuffer(self._map, dtype=np.uint8, count=nbytes, offset=base + SLOT_HEADER_BYTES).reshape(shape).copy()
+        image = self._copy_out(base + SLOT_HEADER_BYTES, nbytes, shape)
         (after,) = struct.unpack_from("<Q", self._map, base)
         if after != seq:
             raise ProtocolError(f"FRAME: shared-memory slot {slot} was rewritten (seq {seq} -> {after}) while it was "
                                 "read: the harness reused a slot before its RESULT")
         return image
+
+    def _copy_out(self, offset: int, nbytes: int, shape: tuple[int, ...]) -> np.ndarray:
+        return np.frombuffer(self._map, dtype=np.uint8, count=nbytes, offset=offset).reshape(shape).copy()
 
     def close(self) -> None:
         try:

@@ -10,6 +10,7 @@ at a given frame.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import signal
 import time
@@ -39,9 +40,16 @@ def sim_frames(n: int, fps: float = 30.0, h: int = 24, w: int = 32):
         yield SimFrame(frame, t, np.eye(4), np.eye(4), sensors, 0.0)
 
 
+def image_digest(image: np.ndarray) -> str:
+    """SHA-256 of an image's bytes, row-major."""
+    return hashlib.sha256(np.ascontiguousarray(image).tobytes()).hexdigest()
+
+
 class ScriptedParams(BaseModel):
     """sleep_s: wall time per frame, s. exit_at / kill_at / hang_at / raise_at: the frame index at which
-    it calls os._exit(exit_code), is killed by SIGKILL, sleeps for an hour, or raises RuntimeError."""
+    it calls os._exit(exit_code), is killed by SIGKILL, sleeps for an hour, or raises RuntimeError.
+    digest: put the SHA-256 of the image it was given (and its shape) in the estimate's info, after
+    its sleep (a frame overwritten while it slept would show)."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -51,6 +59,7 @@ class ScriptedParams(BaseModel):
     kill_at: int | None = None
     hang_at: int | None = None
     raise_at: int | None = None
+    digest: bool = False
 
 
 class ScriptedNavigator:
@@ -79,9 +88,10 @@ class ScriptedNavigator:
             time.sleep(p.sleep_s)
         odom_from_cam = np.eye(4)
         odom_from_cam[0, 3] = frame.t_s  # 1 m/s along the camera's x
+        info = {"digest": image_digest(frame.image), "shape": list(frame.image.shape)} if p.digest else None
         return Estimate(t_s=frame.t_s, state=TrackingState.OK, odom_from_cam=odom_from_cam,
                         position_cov_m2=np.eye(3) * 0.01, num_tracked=3,
-                        keypoints_px=np.array([[1.0, 2.0], [3.0, 4.0], [5.5, 6.5]]))
+                        keypoints_px=np.array([[1.0, 2.0], [3.0, 4.0], [5.5, 6.5]]), info=info or {})
 
     def close(self) -> None:
         pass

@@ -241,6 +241,7 @@ def test_full_small_realtime_run(tmp_path):
     assert run["states"].get("DROPPED", 0) == rt["frames_dropped_by_navigator"] + rt["frames_skipped_by_harness"]
     assert run["states"]["OK"] == rt["frames_processed"]
     assert rt["latency_ms"]["n"] > 0 and rt["latency_ms"]["mean"] >= 60.0
+    assert rt["frame_path"] == "shm" and run["frame_path"] == "shm"  # the local child: pixels through /dev/shm
     assert report["metrics"]["realtime_drop_ratio"] == rt["drop_ratio"]
     assert "local frame client" in (tmp_path / "run" / "navigator.log").read_text()
     assert result.exit_code in (0, 1)
