@@ -24,8 +24,8 @@ unlinks it.
 
 Lockstep: ``step(frame, sensors) -> StepResult`` sends a frame and waits up to
 ``navigator.timeout_s`` for its RESULT, like the other hosts. Real time (harness/hosting/realtime.py):
-``prepare(frame, sensors) -> bytes`` encodes a frame ahead of time, ``submit(index, data)`` sends it
-without waiting, ``poll(timeout_s) -> [Reply]`` returns the RESULTs received so far.
+``prepare(frame, sensors)`` encodes a frame ahead of time (on the shm path it only wraps it: the
+pixels are copied into a slot at the send), ``submit(index, data)`` sends it without waiting, ``poll(timeout_s) -> [Reply]`` returns the RESULTs received so far.
 
 Whatever the remote side does becomes a NavigatorFailure, never a traceback: a connection closed or
 reset mid-run ("exit", or "crash" with a local child killed by a signal), an ERROR from the client

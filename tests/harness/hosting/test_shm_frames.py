@@ -291,11 +291,14 @@ time.sleep(120)
 def test_no_segment_is_left_when_the_harness_itself_is_killed(tmp_path, sig):
     """No close() runs: Python's resource tracker, which outlives the harness, unlinks the segment."""
     script = _KILLED_HARNESS.format(here=str(HERE), log=str(tmp_path / "navigator.log"))
-    harness = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
+    stderr = open(tmp_path / "harness.err", "w+")
+    harness = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=stderr, text=True,
                                env={**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)})
     child_pid = None
     try:
-        name, child = harness.stdout.readline().split()
+        line = harness.stdout.readline()
+        assert line, f"the harness process said nothing: {(tmp_path / 'harness.err').read_text()[-2000:]}"
+        name, child = line.split()
         child_pid = int(child)
         assert os.path.exists(_segment(name))
         harness.send_signal(sig)
@@ -313,3 +316,4 @@ def test_no_segment_is_left_when_the_harness_itself_is_killed(tmp_path, sig):
                 os.kill(child_pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+        stderr.close()
