@@ -47,6 +47,8 @@ PASSING = frozenset({"pass", "waived"})
 RUN_COMPLETED = "run.completed"
 #: the check of a real-time run: no frame was late because rendering fell behind (harness.hosting.realtime)
 REALTIME_RENDER_STALLS = "realtime.render_stalls"
+#: ... and no frame was skipped by the harness because its delivery fell behind the camera clock
+REALTIME_FRAMES_SKIPPED = "realtime.frames_skipped"
 _CRIT_RE = re.compile(
     r"^\s*(?P<name>[A-Za-z_][A-Za-z0-9_.:\-]*)\s*(?:@\s*(?P<len>[0-9.eE+\-]+)\s*m?)?\s*"
     r"(?P<op><=|>=|==|!=|<|>)\s*(?P<thr>baseline(?:\s*[+-]\s*[0-9.eE+]+\s*%)?|\S+)\s*$")
@@ -265,6 +267,20 @@ def render_stall_check(realtime: dict, frames_from: str) -> CriterionResult:
                         f"frames {frames_from}")
 
 
+def frames_skipped_check(realtime: dict) -> CriterionResult:
+    """``realtime.frames_skipped`` of a real-time run: passes when the harness delivered every frame it
+    rendered, fails when its pacer skipped some because a send had fallen more than SKIP_BEHIND_S behind
+    the camera clock (the transport or the frame client did not keep up: the navigator never saw those
+    frames, as a stall it is the harness's fault, not the navigator's, and not waivable). Frames the
+    navigator dropped itself (a newer one arrived before it took them) are its own behaviour, not this."""
+    skipped = int(realtime["frames_skipped_by_harness"])
+    p95 = (realtime.get("send_ms") or {}).get("p95")
+    return check_result(REALTIME_FRAMES_SKIPPED, skipped == 0,
+                        f"{skipped} frames skipped by the harness (delivery behind the camera clock) of "
+                        f"{realtime['frames_rendered']} rendered; frame path {realtime.get('frame_path') or 'tcp'}"
+                        + (f", send p95 {float(p95):.1f} ms" if p95 is not None else ""))
+
+
 def sink_check_results(sink_report: dict | None, waivers: dict | None = None) -> list[CriterionResult]:
     """Every check of the MAVLink sink's report as ``mavlink.<check>``: it passes when the check passed,
     was skipped (nothing to check) or only warned (the warning stays in the reason); a failed check
@@ -472,9 +488,10 @@ def write_junit(path: str | Path, gate_result: GateResult, suite_name: str = "vo
         elif r.verdict != "pass":
             kind = ("MissingMetric" if r.verdict == "missing" else "RunIncomplete" if r.metric == RUN_COMPLETED
                     else "RenderStalled" if r.metric == REALTIME_RENDER_STALLS
+                    else "FramesSkipped" if r.metric == REALTIME_FRAMES_SKIPPED
                     else "CheckFailed" if r.metric.startswith("mavlink.") else "ThresholdExceeded")
             failure = ET.SubElement(case, "failure", message=r.reason, type=kind)
-            failure.text = (r.reason if kind in ("RunIncomplete", "RenderStalled", "CheckFailed")
+            failure.text = (r.reason if kind in ("RunIncomplete", "RenderStalled", "FramesSkipped", "CheckFailed")
                             else f"{r.metric} = {_fmt(r.value)}, required {r.op} {r.threshold:g}")
         out = ET.SubElement(case, "system-out")
         out.text = f"value={_fmt(r.value)} threshold={r.threshold:g} op={r.op} verdict={r.verdict}"

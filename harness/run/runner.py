@@ -47,6 +47,7 @@ from harness.report.gate import (
     check_result,
     evaluate_gate,
     flatten_metrics,
+    frames_skipped_check,
     load_gate_file,
     render_stall_check,
     resolve_gate_profile,
@@ -331,6 +332,7 @@ def _fly(scenario, scenario_path, plan, navigator, folder, stop, max_frames, pro
     checks = [check_result(RUN_COMPLETED, status == "COMPLETE", _completion_reason(run_info))]
     if run_info["realtime"] is not None:  # a frame late because rendering fell behind is a fault of the run
         checks.append(render_stall_check(run_info["realtime"], report_mod.frames_from_words(run_info["frames_from"])))
+        checks.append(frames_skipped_check(run_info["realtime"]))
     if scenario.gate.link:
         checks += sink_check_results(sink_report, plan.waivers)
     gate = evaluate_gate(plan.criteria, metrics, profile=plan.name, checks=checks,

@@ -22,7 +22,7 @@ from harness.hosting.realtime import RealtimeClock, realtime_steps
 from harness.hosting.section import NavigatorSection
 from harness.mavlink.config import SinkConfig
 from harness.mavlink.sink import MavlinkSink
-from harness.report.gate import evaluate_gate, render_stall_check, write_junit
+from harness.report.gate import evaluate_gate, frames_skipped_check, render_stall_check, write_junit
 from nav_under_test import transport as ft
 from nav_under_test.contract.bridge_config import BridgeConfig
 from nav_under_test.transport.client import FrameClient
@@ -200,6 +200,14 @@ def test_a_client_that_reads_slowly_makes_the_harness_skip_frames(rt_sink, tmp_p
     assert s["frames_processed"] + s["frames_dropped_by_navigator"] + s["frames_skipped_by_harness"] == n
     assert s["frames_dropped_by_navigator"] == 0  # this client drops nothing: the harness did
     assert s["send_ms"]["max"] > 50.0  # sends blocked on the full TCP window
+    check = frames_skipped_check(s)  # frames the navigator never saw: a fault of the run, its gate fails
+    assert check.name == "realtime.frames_skipped" and check.verdict == "fail"
+    assert check.reason.startswith(f"{s['frames_skipped_by_harness']} frames skipped by the harness")
+    gate = evaluate_gate([], {}, checks=[check])
+    assert not gate.passed
+    write_junit(tmp_path / "junit.xml", gate)
+    failure = ElementTree.parse(tmp_path / "junit.xml").getroot().find("testsuite/testcase/failure")
+    assert failure.get("type") == "FramesSkipped"
 
 
 def test_navigator_failure_and_hang_in_real_time_are_raised(rt_sink, tmp_path):
