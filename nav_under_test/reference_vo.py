@@ -27,9 +27,9 @@ IMU's gyro used as a VIO uses it, the autopilot's attitude for gravity):
    the VO's own: levelled on the accelerometer in steady flight and carried by the gyro through
    manoeuvres (_Gravity); the autopilot's tilt only at the start, as its filter is pulled towards
    wings-level in a turn (by most of the bank) and recovers over tens of seconds after it. A map
-   started on the autopilot's tilt takes the VO's first levelling as a correction of its own gravity
-   (_regravitate), not as a tilt of the camera against the map (a sideways step of the height times
-   the difference).
+   started on the autopilot's tilt takes the VO's first levelling in straight flight as a correction of
+   its own gravity (_regravitate), not as a tilt of the camera against the map (a sideways step of the
+   height times the difference).
 4. Keyframes: when the tracked points fall below a fraction of what the keyframe started with (and
    the baseline allows triangulation), the frame becomes a keyframe. Its features that match no map
    point are matched to the previous keyframe's and triangulated from where each was first seen, so
@@ -247,7 +247,7 @@ class _Gravity:
         self._gyro_rad = 0.0                      # the gyro's part of e since the origin, rad (linear)
         self._origin = (1.0, 0.0)                 # (alpha, beta) at the map's origin
         self._no_imu = False
-        self.first_levelling_now = False          # this update levelled on the accelerometer for the first time
+        self.straight_levelling_now = False       # this update levelled on the accelerometer in straight flight
 
     @property
     def down_g(self) -> np.ndarray | None:
@@ -258,6 +258,11 @@ class _Gravity:
     def error_coeffs(self) -> tuple[float, float]:
         """(alpha, beta) of down's error now (class docstring)."""
         return self._alpha, self._beta
+
+    @property
+    def origin_on_ahrs(self) -> bool:
+        """Whether the map's gravity is (mostly) the autopilot's tilt of the start, not a levelling."""
+        return self._origin[0] > 0.5
 
     def mark_origin(self, coeffs: tuple[float, float]) -> None:
         """The map starts: its odometry frame's down is the down whose error_coeffs were ``coeffs`` (the
@@ -284,7 +289,7 @@ class _Gravity:
         ahrs_down = ned_from_body.T @ np.array([0.0, 0.0, 1.0])
         imu = np.asarray(imu, dtype=float).reshape(-1, 7)
         self._no_imu = g_from_body is None
-        self.first_levelling_now = False
+        self.straight_levelling_now = False
         if g_from_body is None:
             return ahrs_down, True
         if np.isfinite(self._t_s):
@@ -313,7 +318,9 @@ class _Gravity:
                 gain = 1.0 if not self._levelled else min(1.0, (t_s - self._t_s) / p.gravity_level_s)
                 down = self._down_g + gain * (measured - self._down_g)
                 self._down_g = down / np.linalg.norm(down)
-                self.first_levelling_now = not self._levelled
+                # straight: the mean rate small, so the turn's omega x v took nothing off (the VO's own
+                # velocity, whose error would tilt the levelling in a turn)
+                self.straight_levelling_now = bool(np.linalg.norm(rate) < np.radians(p.gravity_steady_rate_dps))
                 self._levelled = self._trusted = True
                 self._alpha, self._beta = (1.0 - gain) * self._alpha, (1.0 - gain) * self._beta + gain
                 self._gyro_rad *= 1.0 - gain
@@ -409,7 +416,7 @@ class ReferenceVO:
         g_from_body = self._gyro.at(frame.t_s, sensors.imu)
         down_body, trusted = self._gravity.update(frame.t_s, sensors.imu, sensors.attitude_ned_from_body, g_from_body,
                                                   self._velocity_body_mps)
-        if self._gravity.first_levelling_now:
+        if self._gravity.straight_levelling_now and self._gravity.origin_on_ahrs:
             self._regravitate()
         sensors = _Inertial(frame.t_s, sensors, g_from_body, self._calib.body_from_cam[:3, :3].T @ down_body, trusted,
                             self._gravity.relative_tilt_sigma_rad, self._gravity.error_coeffs)
@@ -422,11 +429,13 @@ class ReferenceVO:
         return self._metric(estimate) if self.params.baro_scale else estimate
 
     def _regravitate(self) -> None:
-        """The VO's first levelling on the accelerometer replaced the autopilot's tilt it started from: that
-        says where gravity is, not that the camera moved against its map. So the map's gravity (the
-        odometry frame's down) takes the same correction, carried into the map by the last tracked pose
-        and its gyro attitude, rather than the next PnP tilting the camera against the map by the
-        difference (at 120 m a 0.4 deg difference is a 0.8 m step sideways)."""
+        """A levelling on the accelerometer in straight flight replaced the autopilot's tilt the map started
+        from: that says where gravity is, not that the camera moved against its map. So the map's
+        gravity (the odometry frame's down) takes the same correction, carried into the map by the last
+        tracked pose and its gyro attitude, rather than the next PnP tilting the camera against the map
+        by the difference (at 120 m a 0.4 deg difference is a 0.8 m step sideways). Once per map. Not
+        for a levelling in a turn, which rests on the VO's own velocity (omega x v): on the ISR orbit
+        taking it as the map's gravity tilted the whole orbit (anchored ATE 2.5 -> 4.3 %)."""
         last, inertial = self._last_pose, self._last_sensors
         if self._down_odom is None or last is None or inertial is None or inertial.g_from_body is None:
             return

@@ -302,7 +302,7 @@ def test_the_first_levelling_corrects_the_maps_gravity_instead_of_stepping_the_c
     """The VO starts from the autopilot's tilt (here 0.5 deg of roll error) and replaces it by its own
     levelling on the accelerometer after a second of steady flight. That says where gravity is, not that
     the camera moved against its map: the map's gravity takes the correction, and the track has no step.
-    Left to the next PnP instead (the VO before the change, _regravitate disabled), the camera is tilted
+    Left to the next PnP instead (_regravitate disabled, as the VO was before), the camera is tilted
     against the map by 0.5 deg and the position steps sideways by about the height times it
     (100 m x 0.0087 = 0.87 m) at the levelling frame."""
     frames = list(enumerate(images[:25]))
