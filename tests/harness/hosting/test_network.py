@@ -15,13 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.core.mission_clock import LockstepClock
 from harness.hosting import hosts
 from harness.hosting.base import NavigatorFailure
 from harness.hosting.network import NetworkHost
 from harness.hosting.section import NavigatorSection
-from harness.mavlink.config import SinkConfig
-from harness.mavlink.sink import MavlinkSink
 from harness.run.runner import lockstep_steps
 from nav_under_test import transport as ft
 from nav_under_test.contract.bridge_config import BridgeConfig
@@ -45,15 +42,6 @@ def section(**params) -> NavigatorSection:
     timeout_s = params.pop("timeout_s", 10.0)
     listen = params.pop("listen", None)
     return NavigatorSection(kind=SCRIPTED, params=params, isolation="network", timeout_s=timeout_s, listen=listen)
-
-
-@pytest.fixture
-def sink():
-    clock = LockstepClock(0.0)
-    s = MavlinkSink(SinkConfig(), clock=clock).start()
-    s.test_clock = clock
-    yield s
-    s.stop()
 
 
 def make_host(sink, tmp_path, **params) -> NetworkHost:

@@ -161,13 +161,20 @@ def test_renderer_slower_than_real_time_pauses_the_clock(rt_sink, tmp_path):
     assert s["delivery_lag_ms"]["p95"] < 60.0  # each frame sent at its own mission time
     assert 0.0 <= s["latency_ms"]["mean"] < 500.0  # and latency measured from it, not from the stall
     check = render_stall_check(s, "rendered live")  # a stall is a fault of the run: its gate fails
-    assert check.name == "realtime.render_stalls" and check.verdict == "fail"
-    assert check.reason.startswith(f"{s['render_stalls']} render stalls")
+    _assert_fails_the_gate(check, "realtime.render_stalls", f"{s['render_stalls']} render stalls", "RenderStalled",
+                           tmp_path)
+
+
+def _assert_fails_the_gate(check, name: str, reason_start: str, junit_type: str, tmp_path) -> None:
+    """A real-time fault: the check named ``name`` fails with its reason, fails the gate, and is a junit
+    failure of type ``junit_type``."""
+    assert check.name == name and check.verdict == "fail"
+    assert check.reason.startswith(reason_start)
     gate = evaluate_gate([], {}, checks=[check])
     assert not gate.passed
     write_junit(tmp_path / "junit.xml", gate)
     failure = ElementTree.parse(tmp_path / "junit.xml").getroot().find("testsuite/testcase/failure")
-    assert failure.get("type") == "RenderStalled"
+    assert failure.get("type") == junit_type
 
 
 def test_a_client_that_reads_slowly_makes_the_harness_skip_frames(rt_sink, tmp_path):
@@ -201,13 +208,8 @@ def test_a_client_that_reads_slowly_makes_the_harness_skip_frames(rt_sink, tmp_p
     assert s["frames_dropped_by_navigator"] == 0  # this client drops nothing: the harness did
     assert s["send_ms"]["max"] > 50.0  # sends blocked on the full TCP window
     check = frames_skipped_check(s)  # frames the navigator never saw: a fault of the run, its gate fails
-    assert check.name == "realtime.frames_skipped" and check.verdict == "fail"
-    assert check.reason.startswith(f"{s['frames_skipped_by_harness']} frames skipped by the harness")
-    gate = evaluate_gate([], {}, checks=[check])
-    assert not gate.passed
-    write_junit(tmp_path / "junit.xml", gate)
-    failure = ElementTree.parse(tmp_path / "junit.xml").getroot().find("testsuite/testcase/failure")
-    assert failure.get("type") == "FramesSkipped"
+    _assert_fails_the_gate(check, "realtime.frames_skipped",
+                           f"{s['frames_skipped_by_harness']} frames skipped by the harness", "FramesSkipped", tmp_path)
 
 
 def test_navigator_failure_and_hang_in_real_time_are_raised(rt_sink, tmp_path):

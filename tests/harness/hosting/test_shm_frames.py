@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.core.mission_clock import LockstepClock
 from harness.hosting import network
 from harness.hosting.base import NavigatorFailure
 from harness.hosting.network import NetworkHost
@@ -50,15 +49,6 @@ VGA = dataclasses.replace(CAL, width_px=640, height_px=480, cx_px=320.0, cy_px=2
 @pytest.fixture(autouse=True)
 def _scripted_navigator_allowed(allow_plugin):
     allow_plugin("network_navigators")
-
-
-@pytest.fixture
-def sink():
-    clock = LockstepClock(0.0)
-    s = MavlinkSink(SinkConfig(), clock=clock).start()
-    s.test_clock = clock
-    yield s
-    s.stop()
 
 
 def _host(sink, tmp_path, listen=None, timeout_s=10.0, **params) -> NetworkHost:
