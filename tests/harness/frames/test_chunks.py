@@ -107,3 +107,17 @@ def test_a_realtime_run_streams_the_frames_rendered_ahead_and_says_so(tmp_path):
     md = (out / "report.md").read_text()
     assert f"| frames from | read from the frame cache, entry {origin['key']}" in md
     assert f"{rt['render_stalls']} render stalls" in md
+
+
+def test_the_papers_66_km_mission_renders_in_parallel_chunks_as_it_renders_serially(tmp_path):
+    """The mission the issue names, scenarios/vtol_stepped_altitude_66km.yaml (its urban grid, its
+    default effects with auto-exposure, so the "renders" mode), at an eighth of the resolution: 24 frames
+    on two Ray workers against a serial render, file for file."""
+    scenario = load_scenario(ROOT / "scenarios" / "vtol_stepped_altitude_66km.yaml", {"camera": {"render_scale": 0.125}})
+    serial = FrameCache(scenario, tmp_path / "serial")
+    serial.ensure(24)
+    parallel = FrameCache(scenario, tmp_path / "parallel")
+    parallel.ensure(24, fill=ChunkedRender(scenario, 2))
+    assert json.loads((parallel.folder / "manifest.json").read_text())["workers"] == 2
+    a, b = _hashes(serial.folder), _hashes(parallel.folder)
+    assert len(a) == 24 and a == b
