@@ -330,11 +330,21 @@ class GroundHeightScale:
         """A new map: s = 1 again (its initialisation made it metric)."""
         self._s, self._p, self._t = 1.0, self.initial_sigma ** 2, None
         self.updates = 0
+        self._bias_floor = 0.0
 
     @property
     def estimate(self) -> tuple[float, float]:
         """(s, its 1-sigma)."""
         return self._s, float(np.sqrt(self._p))
+
+    @property
+    def sigma_with_bias(self) -> float:
+        """The 1-sigma of s for the covariance sent: the filter's, but never below ground_sigma_m over the
+        last ground height. The filter takes each keyframe's ground error as independent, and its sigma
+        shrinks as keyframes come; over one kind of canopy or relief the fitted ground sits off the
+        take-off ground by the same amount keyframe after keyframe, which averages nothing away (on the
+        demo at seed 4 the first 6 s flew 3-5 % long while the filter's sigma fell below 2 %)."""
+        return max(float(np.sqrt(self._p)), self._bias_floor)
 
     def predict(self, t_s: float) -> None:
         """The random walk up to t_s (seconds)."""
@@ -349,6 +359,7 @@ class GroundHeightScale:
         if not (baro_height_m > 1.0 and ground_height_map_m > 1.0):
             return
         z = baro_height_m / ground_height_map_m
+        self._bias_floor = self.ground_sigma_m / ground_height_map_m
         r = z * z * (roughness_map_m ** 2 + self.ground_sigma_m ** 2 / (z * z)) / ground_height_map_m ** 2
         k = self._p / (self._p + r)
         self._s += k * (z - self._s)

@@ -139,6 +139,10 @@ class ReferenceVoParams(BaseModel):
     gyro_bias_sigma_dps: float = Field(0.05, ge=0, description=
         "the gyro's bias, deg/s, in the covariance: it tilts the gravity the gyro carries between levellings "
         "(the harness's consumer MEMS part: 0.005 deg/s/degC over 10 degC)")
+    gyro_rotation_error: float = Field(0.0135, ge=0, description=
+        "the gyro's error as a fraction of the rotation it measures (sensitivity and cross-axis "
+        "errors), in the covariance: a turn carried on the gyro tilts its gravity by this much of the "
+        "rotation turned (the harness's consumer MEMS part: 0.5 % and 1.25 %, 1.35 % together)")
     # The three yaw terms below are given for the 2028 px reference width and scale with the pixel's
     # size, as the pixel thresholds do; measured at half resolution on four boreal flights that are not
     # the demo (benchmarks/vo_error_model.py prints them at 2028 px).
@@ -228,7 +232,9 @@ class _Gravity:
     The tilt error of that down, per axis, is tracked as e = alpha a + beta b + the gyro's: a the
     autopilot's tilt error at the start (sigma ``ahrs_tilt_sigma_deg``), b the accelerometer's levelling
     error (its bias, the same at every levelling: ``level_tilt_sigma_deg``), the gyro's bias
-    (``gyro_bias_sigma_dps``) summed linearly for as long as the gyro carries down; a levelling of gain k
+    (``gyro_bias_sigma_dps``) and its error in proportion to the rotation turned (``gyro_rotation_error``:
+    a 90 deg turn on the consumer part tilts down by about 1.2 deg, measured on the demo) summed linearly
+    for as long as the gyro carries down; a levelling of gain k
     takes e to (1 - k) e + k b. What moves a frame's PnP position is the error relative to the map's
     origin (``mark_origin``: the odometry frame's down is the down of then), e - e_origin:
     ``relative_tilt_sigma_rad``. Without an IMU it is the autopilot's tilt sigma (its error wanders)."""
@@ -245,6 +251,7 @@ class _Gravity:
         self._trusted = True
         self._alpha, self._beta = 1.0, 0.0       # e's coefficients on a and b (class docstring)
         self._gyro_rad = 0.0                      # the gyro's part of e since the origin, rad (linear)
+        self._g_from_body_last: np.ndarray | None = None
         self._origin = (1.0, 0.0)                 # (alpha, beta) at the map's origin
         self._no_imu = False
         self.straight_levelling_now = False       # this update levelled on the accelerometer in straight flight
@@ -294,6 +301,10 @@ class _Gravity:
             return ahrs_down, True
         if np.isfinite(self._t_s):
             self._gyro_rad += np.radians(p.gyro_bias_sigma_dps) * max(0.0, t_s - self._t_s)
+        if self._g_from_body_last is not None:
+            turned = np.linalg.norm(cv2.Rodrigues(self._g_from_body_last.T @ g_from_body)[0])
+            self._gyro_rad += p.gyro_rotation_error * float(turned)
+        self._g_from_body_last = np.array(g_from_body, dtype=float)
         if self._down_g is None:
             self._down_g = g_from_body @ ahrs_down
         if len(imu):
@@ -458,7 +469,7 @@ class ReferenceVO:
         if pose is None:
             return estimate
         self._scale.predict(estimate.t_s)
-        s, sigma = self._scale.estimate
+        s, sigma = self._scale.estimate[0], self._scale.sigma_with_bias
         previous = self._odometry.last_centre
         out = self._odometry.update(pose, s)
         if previous is not None:

@@ -239,6 +239,9 @@ def test_the_ground_height_scale_follows_a_map_that_drifts_and_says_how_sure_it_
         est.update(0.15 * k, baro, ground_map, roughness_map_m=1.0)
     s, sigma = est.estimate
     assert abs(s - true_s) < 2.0 * sigma and sigma < 0.02 and est.updates == 60
+    # what the covariance is sent: never below the ground's own error over its height (a bias of the
+    # ground seen is the same at every keyframe, which the filter's sigma takes as independent)
+    assert est.sigma_with_bias == pytest.approx(3.0 / ground_map) and est.sigma_with_bias > sigma
     est.predict(100.0)                        # no keyframe for 91 s: the random walk widens it
     assert est.estimate[1] > sigma
     est.update(101.0, 0.5, 100.0, 1.0)        # on the ground: no height to compare, no update

@@ -125,3 +125,31 @@ def test_a_start_in_an_orbit_levels_on_the_turns_acceleration_given_the_vos_velo
         err = _angle_deg(down, truth)
         assert err[first] < tolerance_deg, (scale, err[first])
         assert err[steady].max() < 2.5, scale
+
+
+def test_the_tilt_sigma_of_down_covers_its_error_through_the_turn(turn):
+    """The tilt error the covariance carries (_Gravity.relative_tilt_sigma_rad, the map's origin at the
+    first frame, so the autopilot's tilt) against the error of down relative to that origin's, on the
+    consumer IMU with the airspeed-levelling AHRS: within 3 sigma at every frame, and the turn (90 deg
+    of yaw, 25 deg of bank in and out) grows the sigma by the gyro's error in proportion to the rotation
+    (sensitivity and cross-axis: 1.35 % of ~140 deg, ~1.9 deg), not by its bias alone (0.05 deg/s x 7.6 s)."""
+    from scipy.spatial.transform import Rotation
+
+    t, frames = _frames(turn, {})
+    gravity, gyro = _Gravity(ReferenceVoParams()), _GyroIntegrator()
+    truth = np.einsum("nji,j->ni", NED_FROM_ENU @ turn.rotation_world_from_body(t), [0.0, 0.0, 1.0])
+    errors, sigmas = [], []
+    for k, (ti, f) in enumerate(zip(t, frames)):
+        down, _ = gravity.update(ti, f.imu, f.attitude_ned_from_body, gyro.at(ti, f.imu))
+        if k == 0:
+            gravity.mark_origin(gravity.error_coeffs)
+        # the error as a rotation vector of the true down onto the VO's, body frame
+        errors.append(Rotation.align_vectors([down], [truth[k]])[0].as_rotvec())
+        sigmas.append(gravity.relative_tilt_sigma_rad)
+    relative = np.linalg.norm(np.array(errors) - errors[0], axis=1)
+    sigmas = np.array(sigmas)
+    assert np.all(relative <= 3.0 * sigmas + 1e-9), (np.degrees(relative.max()), np.degrees(sigmas[relative.argmax()]))
+    _, (_, t_in, t_out), _ = turn.legs
+    before, after = np.searchsorted(t, t_in), np.searchsorted(t, t_out)
+    grown = np.degrees(sigmas[after] - sigmas[before])
+    assert 1.2 < grown < 3.0, grown
