@@ -6,7 +6,11 @@ moving like a nadir camera at 25 m/s, 120 m AGL, and reports the median wall tim
 CameraModel.capture_stream minus the time spent in render_at (the renderer's cost is not the camera's);
 the H.264 / H.265 rows (encode and decode of every frame) add the coded kB per frame and the codec's delay.
 
-    .venv/bin/python benchmarks/camera_effects.py --json [--scale 1.0] [--frames 8]
+``--stages`` adds, for the default set (reprojection), wall and CPU ms per frame of each stage of the
+camera model (the functions STAGES names, wrapped with timers; a name the code does not have is left
+out, so that the same script measures an older tree copied beside it).
+
+    .venv/bin/python benchmarks/camera_effects.py --json [--scale 1.0] [--frames 8] [--stages]
 """
 
 from __future__ import annotations
@@ -50,6 +54,85 @@ CONFIGS = {
     "h265_crf28_ultrafast": {"compression": {"codec": "h265", "crf": 28, "preset": "ultrafast"}},
 }
 SPEED_MPS, AGL_M = 25.0, 120.0
+
+#: (module or class path, function, stage) timed by --stages; nested stages are also in their parent's
+#: time (the bracketed ones are totals). Old names (_planes, lattice_maps, remap_mosaic) stay so that
+#: the script measures the code before the plane strip too.
+STAGES = (
+    ("harness.camera.model:CameraModel", "_predicted_mean", "auto-exposure converge (frame 0 only)"),
+    ("harness.camera.shutter:Reprojector", "grid_inverse_depth", "grid inverse depth"),
+    ("harness.camera.shutter:Reprojector", "grid_maps", "grid poses -> canvas maps"),
+    ("harness.camera.model:CameraModel", "_planes", "colour planes (4 lattices)"),
+    ("harness.camera.model:CameraModel", "_strip_planes", "colour planes (plane strip)"),
+    ("harness.camera.shutter:Reprojector", "lattice_maps", "full-size maps (4 lattices)"),
+    ("harness.camera.shutter:Reprojector", "full_map", "full-size maps"),
+    ("harness.camera.effects", "remap_mosaic", "remap -> mosaic (4 lattices)"),
+    ("harness.camera.effects:PlaneStrip", "mosaic", "remap -> mosaic (plane strip)"),
+    ("harness.camera.effects", "linearise", "linearise (sRGB LUT)"),
+    ("harness.camera.model:CameraModel", "_reprojected", "[geometry total: reprojection, blur]"),
+    ("harness.camera.effects:NoisePool", "draw", "noise draw"),
+    ("harness.camera.effects:SensorNoise", "expose", "shot + read noise, ADC"),
+    ("harness.camera.effects", "normalised_mean", "auto-exposure meter"),
+    ("harness.camera.effects", "apply_isp", "ISP table (12-bit -> sRGB)"),
+    ("harness.camera.effects", "demosaic", "demosaic"),
+    ("harness.camera.model:CameraModel", "_sensor", "[sensor total: vignetting, noise, ADC, ISP]"),
+)
+
+
+def _stage_timers() -> tuple[dict, callable]:
+    """Wrap STAGES with wall / CPU timers: (totals by stage: [wall s, cpu s, calls], undo)."""
+    import functools
+    import importlib
+
+    totals: dict = {}
+    undo = []
+    for target, name, label in STAGES:
+        module_name, _, attr = target.partition(":")
+        owner = importlib.import_module(module_name)
+        if attr:
+            owner = getattr(owner, attr, None)
+        f = getattr(owner, name, None) if owner is not None else None
+        if f is None:
+            continue
+
+        def timed(*args, _f=f, _label=label, **kwargs):
+            w, c = time.perf_counter(), time.process_time()
+            try:
+                return _f(*args, **kwargs)
+            finally:
+                r = totals.setdefault(_label, [0.0, 0.0, 0])
+                r[0] += time.perf_counter() - w
+                r[1] += time.process_time() - c
+                r[2] += 1
+
+        setattr(owner, name, functools.wraps(f)(timed))
+        undo.append((owner, name, f))
+    return totals, lambda: [setattr(o, n, f) for o, n, f in undo]
+
+
+def stages(scale: float, frames: int) -> dict:
+    """Wall and CPU ms per frame of each stage, default effects with reprojection, frames 2.. (the
+    first two, one-time setup and AE convergence, are left out)."""
+    totals, undo = _stage_timers()
+    try:
+        camera = CameraModel(CameraSection.model_validate({"render_scale": scale}), seed=0)
+        render_at, _, poses, spent = _scene(camera)
+        wall = cpu = 0.0
+        for i in range(frames + 2):
+            if i == 2:
+                totals.clear()
+            spent["s"] = 0.0
+            t, c = time.perf_counter(), time.process_time()
+            camera.capture_stream(i, i / 30.0, render_at, poses)
+            if i >= 2:
+                wall += time.perf_counter() - t - spent["s"]
+                cpu += time.process_time() - c - spent["s"]
+    finally:
+        undo()
+    out = {label: {"wall_ms": round(r[0] / frames * 1e3, 2), "cpu_ms": round(r[1] / frames * 1e3, 2),
+                   "calls_per_frame": round(r[2] / frames, 2)} for label, r in totals.items()}
+    out["capture minus render_at"] = {"wall_ms": round(wall / frames * 1e3, 2), "cpu_ms": round(cpu / frames * 1e3, 2)}
+    return out
 
 
 def _merge(base: dict, top: dict) -> dict:
@@ -130,6 +213,7 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=8, help="timed frames per configuration")
     parser.add_argument("--configs", help="comma-separated configuration names (default: all; 'ideal' is "
                                           "always measured, as the baseline)")
+    parser.add_argument("--stages", action="store_true", help="also time each stage of the default set")
     args = parser.parse_args(argv)
     wanted = None if not args.configs else {"ideal", *args.configs.split(",")}
     results = []
@@ -151,6 +235,8 @@ def main(argv=None) -> int:
                     "unloaded machine, the median includes other processes' load); cpu_ms counts every thread; "
                     "multi-render also multiplies the renderer's own cost by renders_per_frame"),
            "results": results}
+    if args.stages:
+        out["stages_default_effects_reproject"] = stages(args.scale, args.frames)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -158,6 +244,8 @@ def main(argv=None) -> int:
         for r in results:
             print(f"{r['name']:34s} {r['ms_min']:8.1f} {r['ms_median']:8.1f} {r['cpu_ms_median']:8.1f} "
                   f"{r['renders_per_frame']:8d} {r['time_samples']:8d}")
+        for label, r in out.get("stages_default_effects_reproject", {}).items():
+            print(f"  {label:44s} wall {r['wall_ms']:7.2f} ms  cpu {r['cpu_ms']:7.2f} ms")
     return 0
 
 
