@@ -4,7 +4,8 @@
 # a scale a barometer cannot give over closed canopy. The reference VO tracks 97 % of the frames (coverage
 # 0.973) but its map is metric on the crowns, not the ground: 110 m of barometric height over a canopy 24 m
 # high on average makes the scale 1.17 (frame_conventions fails), anchored ATE 8.2 m (7.7 % of 106 m), its
-# covariance 75x over-confident on it (NEES 224: the covariance carries no canopy bias of the scale),
+# covariance 77x over-confident on it (NEES 231: it assumes the fitted ground within ground_sigma_m = 3 m of the
+# take-off ground, and a closed canopy puts it some 20 m up),
 # 5 unflagged jumps; the gate FAILS, as it should for a navigator whose metres are 17 % long. (Before the
 # map's gravity took the VO's first levelling, 21a7ac4: scale 1.23, 12.1 %, NEES 57.)
 name: fpv_strike_forest_short
