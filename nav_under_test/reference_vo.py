@@ -46,7 +46,8 @@ IMU's gyro used as a VIO uses it, the autopilot's attitude for gravity):
    (MetricOdometry: no jumps). The ground offset learnt for a restart uses the corrected height.
 7. Covariance (nav_under_test/vo_covariance.py): each pose's from its PnP residuals and Jacobian, with
    the tilt the gravity prior fixed carried by its error since the map's origin (``ahrs_tilt_sigma_deg``,
-   ``level_tilt_sigma_deg``, ``gyro_bias_sigma_dps``: over flat ground about the height times it), plus
+   ``level_tilt_sigma_deg``, ``gyro_bias_sigma_dps``, ``gyro_rotation_error``: over flat ground about the
+   height times it), plus
    the drift since (re)initialisation: the keyframes' pose errors as a random walk (the seed's σ√N),
    their yaw errors turning the later displacement, the odometry frame's tilt (the autopilot's gravity
    at initialisation, ``ahrs_tilt_sigma_deg``) and the yaw error of turns (``yaw_error_per_turn``)

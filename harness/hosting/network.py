@@ -54,7 +54,7 @@ from nav_under_test import registry
 from nav_under_test import transport as ft
 from nav_under_test.contract.bridge_config import BridgeConfig, parse_udp_endpoint
 from nav_under_test.contract.navigator import CameraCalibration, Frame, Sensors
-from nav_under_test.transport.shm import FrameRing
+from nav_under_test.transport.shm import DEFAULT_SLOTS, FrameRing
 
 #: where a local frame client is listened for
 LOCAL_LISTEN = "127.0.0.1:0"
@@ -94,8 +94,8 @@ class NetworkHost:
     #: seconds close() waits for the client's BYE and a local child's exit
     CLOSE_TIMEOUT_S = 5.0
     _READ_SLICE_S = 0.2
-    #: slots in the shared-memory ring (nav_under_test.transport.shm.DEFAULT_SLOTS)
-    SHM_SLOTS = 4
+    #: slots in the shared-memory ring
+    SHM_SLOTS = DEFAULT_SLOTS
 
     def __init__(self, section: NavigatorSection, bridge_config: BridgeConfig, target: str, log_path: Path):
         self.section = section
@@ -307,12 +307,7 @@ class NetworkHost:
         """The MAVLink target to tell the client: ours, with 127.0.0.1 replaced by this host's address on
         the connection when the client is on another machine (the sink must then listen there too)."""
         host, port = parse_udp_endpoint(self.target, "udpout")
-        peer_host = self._conn.getpeername()[0]
-        try:
-            remote = not ipaddress.ip_address(peer_host).is_loopback
-        except ValueError:
-            remote = False
-        if remote and host in ("127.0.0.1", "localhost"):
+        if not _is_loopback(self._conn.getpeername()[0]) and host in ("127.0.0.1", "localhost"):
             host = self._conn.getsockname()[0]
             self._note(f"the client is remote: MAVLink target {host}:{port} (mavlink.sink.listen must bind that "
                        "address, e.g. udpin:0.0.0.0:14550)")
@@ -452,8 +447,7 @@ class NetworkHost:
         """Copy the frame's pixels into a free slot of the ring; the FRAME message naming it."""
         ring = self._ring
         if ring is None:  # the host failed and closed its ring
-            raise self._failure or NavigatorFailure("crash", f"{self._who}: the frame transport is closed",
-                                                    self.log_path)
+            raise self._closed_failure()
         deadline = time.monotonic() + self.section.timeout_s
         while (slot := ring.acquire(index, 0.05)) is None:
             if self._failure is not None:
@@ -464,10 +458,13 @@ class NetworkHost:
         try:
             seq = ring.write(slot, prepared.frame.image)
         except ValueError:  # closed by a failure on another thread meanwhile
-            raise self._failure or NavigatorFailure("crash", f"{self._who}: the frame transport is closed",
-                                                    self.log_path) from None
+            raise self._closed_failure() from None
         return ft.encode(ft.FrameMessage(prepared.frame, prepared.sensors, ft.ImageEncoding.SHM,
                                          shm=ft.ShmRef(slot, seq)))
+
+    def _closed_failure(self) -> NavigatorFailure:
+        """The failure that closed the ring, or one saying it is closed."""
+        return self._failure or NavigatorFailure("crash", f"{self._who}: the frame transport is closed", self.log_path)
 
     @property
     def shm_bytes(self) -> int:
@@ -556,6 +553,7 @@ class NetworkHost:
 
 
 def _is_loopback(host: str) -> bool:
+    """Whether a peer's address (getpeername's numeric IPv4 / IPv6) is this machine's loopback."""
     try:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
