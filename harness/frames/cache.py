@@ -174,13 +174,20 @@ class FrameCache:
         self.key = scenario_hash(scenario)
         self.folder = (Path(root) if root else cache_root() / "frames") / self.key
 
+    def manifest(self) -> dict | None:
+        """The entry's manifest.json (how it was rendered), or None when there is none readable."""
+        try:
+            data = json.loads((self.folder / "manifest.json").read_text())
+        except (OSError, ValueError):
+            return None
+        return data if isinstance(data, dict) else None
+
     def frames_cached(self) -> int:
         """How many leading frames the cache holds (0 when none, or when the entry is of another format)."""
-        manifest = self.folder / "manifest.json"
+        data = self.manifest() or {}
         try:
-            data = json.loads(manifest.read_text())
             return int(data["frames"]) if data.get("format") == CACHE_FORMAT else 0
-        except (OSError, ValueError, KeyError, AttributeError):
+        except (KeyError, TypeError, ValueError):
             return 0
 
     def image_path(self, index: int) -> Path:
@@ -191,10 +198,7 @@ class FrameCache:
 
     def keeps_samples(self) -> bool:
         """True when the entry holds the camera codec's samples (its manifest says ``"samples": true``)."""
-        try:
-            return json.loads((self.folder / "manifest.json").read_text()).get("samples") is True
-        except (OSError, ValueError, AttributeError):
-            return False
+        return (self.manifest() or {}).get("samples") is True
 
     def ensure(self, n_frames: int, progress: bool = False, fill=None) -> Path:
         """Make the cache hold frames 0 .. n_frames - 1 (render them, if it does not, into a temporary
@@ -277,11 +281,8 @@ class CachedFrameSource(FrameSource):
     def origin(self) -> dict:
         """{"kind": "cache", "key", "folder", "manifest": how the entry was rendered (frames, mode, workers,
         render_s)}: the frames are read back from the frame cache, rendered before the run flew them."""
-        try:
-            manifest = json.loads((self.cache.folder / "manifest.json").read_text())
-        except (OSError, ValueError):
-            manifest = None
-        return {"kind": "cache", "key": self.cache.key, "folder": str(self.cache.folder), "manifest": manifest}
+        return {"kind": "cache", "key": self.cache.key, "folder": str(self.cache.folder),
+                "manifest": self.cache.manifest()}
 
     def _frames(self, start: int, stop: int | None, pipelined: bool = False) -> Iterator[SimFrame]:
         """FrameSource._frames with the images read from the cache (FrameSource.frames prefetches
